@@ -1,0 +1,86 @@
+"""Metrics: a perfect map scores zero, a shifted map scores its shift."""
+
+import numpy as np
+import pytest
+
+from cslam.maps import OccupancyMap
+from cslam import metrics
+
+RES = 0.05
+
+
+def _room(n=100):
+    """Truth raster: a 5 x 5 m square room, walls one cell thick, at 0.05 m."""
+    occ = np.zeros((n, n), dtype=bool)
+    occ[10, 10:90] = occ[89, 10:90] = True
+    occ[10:90, 10] = occ[10:90, 89] = True
+    return occ
+
+
+def _perfect_map(occ):
+    lo = np.where(occ, 2.0, -2.0).astype(np.float32)
+    return OccupancyMap(lo, RES, (0.0, 0.0))
+
+
+def test_perfect_map_scores_zero_error_and_iou_one():
+    occ = _room()
+    m = metrics.map_error(_perfect_map(occ), np.zeros(3), occ, (0.0, 0.0), RES)
+    assert m["map_err_mean_m"] == 0.0
+    assert m["map_completeness_mean_m"] == 0.0
+    assert m["iou_occupied"] == pytest.approx(1.0)
+    assert m["iou_free"] == pytest.approx(1.0)
+    assert m["ssim"] > 0.99
+    assert m["map_frac_near_wall"] == 1.0
+
+
+def test_map_shifted_by_10cm_scores_about_10cm():
+    occ = np.zeros((100, 100), dtype=bool)
+    for ix in (20, 50, 80):  # vertical walls only, so a shift in x is a distance of 0.10 m
+        occ[5:95, ix] = True
+    est = _perfect_map(occ)
+    m = metrics.map_error(est, np.array([0.10, 0.0, 0.0]), occ, (0.0, 0.0), RES)
+    assert m["map_err_mean_m"] == pytest.approx(0.10, abs=0.005)
+    assert m["map_completeness_mean_m"] == pytest.approx(0.10, abs=0.005)
+    assert m["map_frac_near_wall"] == 1.0  # 0.10 m is within the "near" bound
+    m2 = metrics.map_error(est, np.array([0.20, 0.0, 0.0]), occ, (0.0, 0.0), RES)
+    assert m2["map_err_mean_m"] == pytest.approx(0.20, abs=0.005)
+    assert m2["map_frac_near_wall"] == 0.0
+
+
+def test_rotated_frame_is_undone_by_its_pose():
+    occ = _room()
+    est = _perfect_map(occ)
+    # Express the map in a frame rotated by 90 deg about the world origin; the pose undoes it.
+    pose = np.array([0.0, 5.0, -np.pi / 2])
+    lo_rot = np.rot90(est.log_odds, k=1)  # map frame: world rotated by +90 deg
+    est_rot = OccupancyMap(lo_rot.copy(), RES, (0.0, 0.0))
+    m = metrics.map_error(est_rot, pose, occ, (0.0, 0.0), RES)
+    assert m["map_err_mean_m"] < 0.01
+
+
+def test_ate_of_exact_trajectory_is_zero_and_offset_is_measured():
+    t = np.linspace(0, 2 * np.pi, 50)
+    true = np.stack([np.cos(t), np.sin(t), metrics.wrap_angle(t + np.pi / 2)], axis=1)
+    start = true[0]
+    est = metrics.compose(np.broadcast_to(metrics.inverse(start), true.shape), true)
+    assert metrics.ate_rmse(est, true, start)["ate_rmse_m"] == pytest.approx(0.0, abs=1e-12)
+    # Start-pose alignment from the first estimate absorbs nothing of a later drift:
+    drift = est.copy()
+    drift[25:, 1] += 0.2
+    assert metrics.ate_rmse(drift, true, start)["ate_rmse_m"] == pytest.approx(np.sqrt(25 / 50) * 0.2, rel=1e-6)
+    r = metrics.rpe(est, true)
+    assert r["rpe_trans_rmse_m"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_loop_closed_rule():
+    assert metrics.loop_closed(0.05, 2.0, 0.97)
+    assert not metrics.loop_closed(0.11, 2.0, 0.97)
+    assert not metrics.loop_closed(0.05, 3.5, 0.97)
+    assert not metrics.loop_closed(0.05, 1.0, 0.90)
+    assert not metrics.loop_closed(float("nan"), 1.0, 0.99)
+
+
+def test_transform_error():
+    e = metrics.transform_error(np.array([1.0, 2.0, 0.1]), np.array([1.03, 2.04, 0.1 + np.deg2rad(2)]))
+    assert e["trans_err_m"] == pytest.approx(0.05, abs=1e-3)
+    assert e["rot_err_deg"] == pytest.approx(2.0, abs=1e-9)
