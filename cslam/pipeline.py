@@ -1,0 +1,193 @@
+"""The CSLAM pipeline: per-robot RBPF on corrected scans, and periodic map merging.
+
+Written against the PettingZoo parallel API and the observation contract
+(`scan`, `intensity`, `odom` per agent; DESIGN.md section 4), not against `sim`:
+any ParallelEnv that keeps the contract can feed it. Ground truth never enters.
+
+    for each env step:
+        ranges = sensor_model.correct(scans, intensities)   # ANN, identity when off
+        each robot's SLAM worker <- (odom, ranges, t)       # own process, never waits
+        every merge_every_s of sim time: merge the latest maps
+
+A robot whose agent leaves the env (failure, termination) is finished: its map
+so far stays in every later merge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cslam.scan import ScanSpec
+from cslam.worker import LocalSlamWorker, ProcessSlamWorker, SlamResult, Snapshot, WorkerDied
+
+
+@dataclass
+class PipelineConfig:
+    """Settings of the pipeline itself (the RBPF has its own config).
+
+    Attributes:
+        merge_every_s: sim seconds between map exchanges.
+        merge_method: "ours" or "mexplore".
+        workers: "process" (one worker process per robot) or "local" (in-process, for tests).
+    """
+
+    merge_every_s: float = 10.0
+    merge_method: str = "ours"
+    workers: str = "process"
+
+    def __post_init__(self) -> None:
+        if not (self.merge_every_s > 0):
+            raise ValueError(f"pipeline.merge_every_s must be > 0, got {self.merge_every_s}")
+        if self.merge_method not in ("ours", "mexplore"):
+            raise ValueError(f"pipeline.merge_method must be 'ours' or 'mexplore', got {self.merge_method!r}")
+        if self.workers not in ("process", "local"):
+            raise ValueError(f"pipeline.workers must be 'process' or 'local', got {self.workers!r}")
+
+
+@dataclass
+class MergeRecord:
+    """One map exchange: when, and what the merger made of it."""
+
+    t: float
+    result: object  # cslam.merge.api.MergeResult
+    n_accepted: int
+
+
+@dataclass
+class PipelineResult:
+    robots: dict[str, SlamResult]
+    merges: list[MergeRecord]
+    failed_workers: dict[str, str] = field(default_factory=dict)
+
+
+def get_worker(name: str, spec: ScanSpec, slam_config, seed: int, kind: str):
+    """Factory for a robot's SLAM worker."""
+    if kind == "process":
+        return ProcessSlamWorker(name, spec, slam_config, seed)
+    return LocalSlamWorker(spec, slam_config, seed)
+
+
+class CslamPipeline:
+    """Cooperative SLAM over the agents of a parallel env.
+
+    Args:
+        agents: agent names, in a fixed order (the merge's reference is the first).
+        spec: the scan geometry every agent's `scan` follows.
+        slam_config: the RBPF's `SlamConfig`.
+        sensor_models: one `SensorModel` for all, or a mapping agent -> model.
+        config: pipeline settings.
+        seed: seeds each robot's filter (seed + index) and the merger.
+    """
+
+    def __init__(self, agents, spec: ScanSpec, slam_config, sensor_models, config: PipelineConfig, seed: int) -> None:
+        self.agents = list(agents)
+        self.spec = spec
+        self.config = config
+        self._models = sensor_models if isinstance(sensor_models, dict) else {a: sensor_models for a in self.agents}
+        self._seed = int(seed)
+        self.slam = {
+            a: get_worker(a, spec, slam_config, self._seed + 1000 * i + 1, config.workers)
+            for i, a in enumerate(self.agents)
+        }
+        self._last: dict[str, Snapshot] = {}
+        self._finished: dict[str, SlamResult] = {}
+        self.failed_workers: dict[str, str] = {}
+        self.merges: list[MergeRecord] = []
+        self._next_merge_t = config.merge_every_s
+
+    # -- the step, as pseudocode ---------------------------------------------------
+    def step(self, observations: dict, t: float) -> MergeRecord | None:
+        """Feed one env step's observations taken at sim time `t`; merge when due."""
+        ranges = self._correct(observations)
+        for agent in observations:
+            self._submit(agent, observations[agent]["odom"], ranges[agent], t)
+        for agent in self.active_agents():
+            if agent not in observations:
+                self.finish_agent(agent)
+        if t + 1e-9 >= self._next_merge_t:
+            self._next_merge_t += self.config.merge_every_s
+            return self.merge(t)
+        return None
+
+    def _correct(self, observations: dict) -> dict[str, np.ndarray]:
+        """Apply each robot's sensor model; robots sharing one model go in one batch."""
+        out: dict[str, np.ndarray] = {}
+        groups: dict[int, list[str]] = {}
+        for agent in observations:
+            groups.setdefault(id(self._models[agent]), []).append(agent)
+        for agents in groups.values():
+            model = self._models[agents[0]]
+            scans = np.stack([np.asarray(observations[a]["scan"], dtype=np.float32) for a in agents])
+            intens = np.stack([np.asarray(observations[a]["intensity"], dtype=np.float32) for a in agents])
+            corrected = model.correct(scans, intens)
+            for a, r in zip(agents, corrected):
+                out[a] = r
+        return out
+
+    def _submit(self, agent: str, odom, ranges, t: float) -> None:
+        if agent in self._finished or agent in self.failed_workers:
+            return
+        try:
+            self.slam[agent].submit(odom, ranges, t)
+        except WorkerDied as exc:
+            self._mark_failed(agent, exc)
+
+    def _mark_failed(self, agent: str, exc: Exception) -> None:
+        self.failed_workers[agent] = str(exc).splitlines()[0]
+        self.slam[agent].close()
+
+    def active_agents(self) -> list[str]:
+        return [a for a in self.agents if a not in self._finished and a not in self.failed_workers]
+
+    def finish_agent(self, agent: str) -> None:
+        """End a robot's SLAM (its agent left the env); its map stays in later merges."""
+        if agent in self._finished or agent in self.failed_workers:
+            return
+        try:
+            res = self.slam[agent].result()
+        except WorkerDied as exc:
+            self._mark_failed(agent, exc)
+            return
+        self._finished[agent] = res
+        self._last[agent] = Snapshot(res.map, res.poses[-1] if len(res.poses) else np.zeros(3),
+                                     res.n_read, res.n_processed, res.pose_std_m)
+
+    def snapshots(self) -> dict[str, Snapshot]:
+        """The latest map of every robot (finished and failed robots keep their last one)."""
+        for agent in self.active_agents():
+            try:
+                self._last[agent] = self.slam[agent].snapshot()
+            except WorkerDied as exc:
+                self._mark_failed(agent, exc)
+        return {a: self._last[a] for a in self.agents if a in self._last}
+
+    def merge(self, t: float) -> MergeRecord | None:
+        """Merge the robots' latest maps (no start poses given to the merger)."""
+        from cslam.merge.api import merge_maps
+
+        snaps = self.snapshots()
+        names = [a for a in self.agents if a in snaps and snaps[a].n_processed > 0]
+        if len(names) < 2:
+            return None
+        result = merge_maps(
+            [snaps[a].map for a in names], names, method=self.config.merge_method,
+            rng=np.random.default_rng(self._seed + 7 + len(self.merges)),
+        )
+        n_acc = sum(1 for tr in result.transforms if tr.accepted) - 1  # the reference is trivially "accepted"
+        rec = MergeRecord(t=float(t), result=result, n_accepted=max(n_acc, 0))
+        self.merges.append(rec)
+        return rec
+
+    def finish(self, t: float) -> PipelineResult:
+        """Finish every robot, do a last merge, and return everything."""
+        final_merge = self.merge(t)
+        del final_merge  # kept in self.merges
+        for agent in self.active_agents():
+            self.finish_agent(agent)
+        return PipelineResult(robots=dict(self._finished), merges=list(self.merges), failed_workers=dict(self.failed_workers))
+
+    def close(self) -> None:
+        for w in self.slam.values():
+            w.close()

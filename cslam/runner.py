@@ -1,0 +1,279 @@
+"""`cslam run`: simulate robots in a world, run the CSLAM pipeline, evaluate.
+
+The only module of `cslam` besides the data-generation command that touches
+the simulator, and only through `sim.env.parallel_env` (imported lazily) and
+the scripted route follower that stands in for the human operators. Ground
+truth (`infos`) goes to the evaluation, never to SLAM or merging.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cslam.errors import InputError
+
+
+@dataclass
+class RunConfig:
+    """Options of one `cslam run`.
+
+    Attributes:
+        world: world name or path (YAML world, or a map_server map).
+        robots: number of robots.
+        particles: particles per robot's RBPF.
+        ann: "default" (the shipped model), "none", a model folder, or a
+            comma-separated list of folders (one per robot).
+        max_duration_s: sim seconds before the run stops even if routes are not done.
+        steps: control steps to run (None: until every route is done or max_duration_s).
+        merge_every_s: sim seconds between map exchanges.
+        seed: seeds the env, each filter and the merger.
+        kinematic: the simulator's fast mode (exact diff-drive, no dynamics).
+        noise: the LDS-01 noise model on (False: noise-free sensor).
+        slam_profile: "turtlebot3" (default) or "sick", or a SlamConfig YAML path.
+        workers: "process" (one SLAM process per robot) or "local".
+        gif: write an animation of the mapping.
+        env_cfg: extra keyword arguments for `sim.env.parallel_env`.
+    """
+
+    world: str = "lab"
+    robots: int = 2
+    particles: int = 100
+    ann: str = "default"
+    max_duration_s: float = 240.0
+    steps: int | None = None
+    merge_every_s: float = 10.0
+    seed: int = 0
+    kinematic: bool = False
+    noise: bool = True
+    slam_profile: str = "turtlebot3"
+    workers: str = "process"
+    merge_method: str = "ours"
+    gif: bool = False
+    env_cfg: dict = field(default_factory=dict)
+
+    def validate(self) -> "RunConfig":
+        if self.robots < 1:
+            raise InputError(f"--robots must be >= 1, got {self.robots}")
+        if self.particles < 1:
+            raise InputError(f"--particles must be >= 1, got {self.particles}")
+        if self.steps is not None and self.steps < 1:
+            raise InputError(f"--steps must be >= 1, got {self.steps}")
+        if not (self.max_duration_s > 0):
+            raise InputError(f"--duration must be > 0, got {self.max_duration_s}")
+        if not (self.merge_every_s > 0):
+            raise InputError(f"--merge-every must be > 0, got {self.merge_every_s}")
+        return self
+
+
+@dataclass
+class RunData:
+    """Everything a run produced, for the evaluation and the report."""
+
+    config: RunConfig
+    agents: list[str]
+    result: object  # PipelineResult
+    truth_t: dict[str, np.ndarray]
+    truth_poses: dict[str, np.ndarray]  # world frame, one per reading
+    start_pose_world: dict[str, np.ndarray]
+    world_spec: object
+    sim_time_s: float
+    wall_s: float
+    steps: int
+    collisions: dict[str, int]
+    frames: list = field(default_factory=list)  # (t, {agent: OccupancyMap}, merged or None)
+
+
+def slam_config_for(cfg: RunConfig):
+    from cslam.config import get_profile, load_config
+
+    if cfg.slam_profile.endswith((".yaml", ".yml")):
+        base = load_config(cfg.slam_profile)
+    else:
+        base = get_profile(cfg.slam_profile)
+    return base.with_particles(cfg.particles)
+
+
+def scan_spec_for(env) -> "object":
+    """The ScanSpec of the env's sensor, from what the env says of itself."""
+    from cslam.scan import ScanSpec
+
+    prof = env.sensor_profile
+    desc = env.robot_description
+    x, y, _z, yaw = desc.laser_offset
+    return ScanSpec(np.asarray(env.scan_angles_rad), prof.min_range_m, prof.max_range_m, (x, y, yaw))
+
+
+def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData:
+    """Run the simulation and the CSLAM pipeline; returns the raw results.
+
+    Raises:
+        InputError / SimInputError: bad world, robot, model or option.
+    """
+    from sim.env import parallel_env
+    from sim.follower import PurePursuit
+
+    from cslam.pipeline import CslamPipeline, PipelineConfig
+    from cslam.sensor_model import load_sensor_model
+
+    cfg.validate()
+    env_cfg = dict(cfg.env_cfg)
+    env_cfg.setdefault("kinematic", cfg.kinematic)
+    env_cfg.setdefault("noise", cfg.noise)
+    env = parallel_env(world=cfg.world, num_robots=cfg.robots, seed=cfg.seed, **env_cfg)
+    obs, infos = env.reset(seed=cfg.seed)
+    agents = list(env.agents)
+    spec = scan_spec_for(env)
+    ann = cfg.ann if cfg.ann not in ("", None) else "none"
+    models = load_sensor_model(ann, angles_rad=spec.angles_rad)
+    if hasattr(models, "models"):  # one model per robot
+        if len(models.models) != len(agents):
+            raise InputError(f"--ann-model: {len(models.models)} models given for {len(agents)} robots")
+        models = {a: models.for_robot(i) for i, a in enumerate(agents)}
+    pipeline = CslamPipeline(
+        agents, spec, slam_config_for(cfg), models,
+        PipelineConfig(merge_every_s=cfg.merge_every_s, merge_method=cfg.merge_method, workers=cfg.workers),
+        seed=cfg.seed,
+    )
+    desc = env.robot_description
+    followers = {
+        a: PurePursuit(np.asarray(env.routes[a]), v_max=desc.v_max_mps, w_max=desc.w_max_radps) for a in agents
+    }
+    truth_t: dict[str, list] = {a: [] for a in agents}
+    truth_p: dict[str, list] = {a: [] for a in agents}
+    start = {a: np.asarray(infos[a]["pose"], dtype=np.float64) for a in agents}
+    collisions = {a: 0 for a in agents}
+    frames: list = []
+    dt = float(env.control_dt_s)
+    max_steps = cfg.steps if cfg.steps is not None else int(np.ceil(cfg.max_duration_s / dt))
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=max_steps, unit="step", desc="cslam run", dynamic_ncols=True, leave=False)
+    t = 0.0
+    wall0 = time.perf_counter()
+    steps = 0
+    try:
+        for steps in range(1, max_steps + 1):
+            actions = {a: np.asarray(followers[a].action(infos[a]["pose"]), dtype=np.float32) for a in env.agents}
+            obs, _rew, term, trunc, infos = env.step(actions)
+            for a in obs:
+                t = float(infos[a]["t"])
+                truth_t[a].append(t)
+                truth_p[a].append(np.asarray(infos[a]["pose"], dtype=np.float64))
+                collisions[a] += int(bool(infos[a].get("collision", False)))
+            rec = pipeline.step(obs, t)
+            if rec is not None:
+                if cfg.gif:
+                    snaps = pipeline.snapshots()
+                    frames.append((t, {a: s.map for a, s in snaps.items()}, rec.result.merged))
+                if on_merge is not None:
+                    on_merge(rec)
+            if bar is not None:
+                n_acc = sum(m.n_accepted for m in pipeline.merges)
+                bar.set_postfix_str(f"t={t:.0f}s merges={len(pipeline.merges)} accepted={n_acc}", refresh=False)
+                bar.update(1)
+            if not env.agents:
+                break
+            if cfg.steps is None and all(followers[a].done for a in env.agents):
+                break
+        result = pipeline.finish(t)
+    finally:
+        if bar is not None:
+            bar.close()
+        pipeline.close()
+        env.close()
+    return RunData(
+        config=cfg, agents=agents, result=result,
+        truth_t={a: np.array(v) for a, v in truth_t.items()},
+        truth_poses={a: np.array(v).reshape(-1, 3) for a, v in truth_p.items()},
+        start_pose_world=start, world_spec=env.world_spec, sim_time_s=t,
+        wall_s=time.perf_counter() - wall0, steps=steps, collisions=collisions, frames=frames,
+    )
+
+
+def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
+    """Metrics of a run against ground truth, laid out as metrics.json.
+
+    Each robot's map frame is its odometry frame, whose world pose is the robot's
+    true start pose; the merged map is in the reference robot's frame.
+    """
+    from sim.worlds import rasterize
+
+    from cslam import metrics as M
+
+    truth_occ, truth_origin = rasterize(data.world_spec, resolution_m)
+    robots: dict[str, dict] = {}
+    for a in data.agents:
+        res = data.result.robots.get(a)
+        entry: dict = {"collisions": data.collisions[a]}
+        if res is None:
+            entry["failed"] = data.result.failed_workers.get(a, "no result")
+            robots[a] = entry
+            continue
+        start = data.start_pose_world[a]
+        entry.update(M.map_error(res.map, start, truth_occ, truth_origin, resolution_m))
+        n = min(len(res.poses), len(data.truth_poses[a]))
+        est_w = M.compose(np.broadcast_to(start, (n, 3)), res.poses[:n])
+        tru = data.truth_poses[a][:n]
+        odom_w = M.compose(np.broadcast_to(start, (n, 3)), M.compose(
+            np.broadcast_to(M.inverse(res.odom[0]), (n, 3)), res.odom[:n])) if n else est_w
+        entry.update(M.ate_rmse(res.poses[:n], tru, start))
+        entry["odom_ate_rmse_m"] = M.ate_rmse(odom_w, tru, np.zeros(3))["ate_rmse_m"] if n else float("nan")
+        entry.update(M.rpe(est_w, tru))
+        if n:
+            fe = M.transform_error(est_w[-1], tru[-1])
+            entry["final_pose_err_m"] = fe["trans_err_m"]
+            entry["final_yaw_err_deg"] = fe["rot_err_deg"]
+            entry["final_dist_to_start_m"] = float(np.hypot(*(tru[-1, :2] - tru[0, :2])))
+            back = entry["final_dist_to_start_m"] <= 0.5
+            entry["loop_closed"] = bool(back and M.loop_closed(
+                fe["trans_err_m"], fe["rot_err_deg"], entry["map_frac_near_wall"]))
+        entry.update({
+            "scans_read": res.n_read, "scans_processed": res.n_processed,
+            "slam_cpu_s": res.cpu_s,
+            "ms_per_processed_scan": 1000.0 * res.cpu_s / max(res.n_processed, 1),
+            "pose_std_m": res.pose_std_m,
+            "start_pose_world": [float(v) for v in data.start_pose_world[a]],
+        })
+        robots[a] = entry
+
+    merged: dict = {"n_merges": len(data.result.merges)}
+    if data.result.merges:
+        last = data.result.merges[-1]
+        mr = last.result
+        names = [tr.name for tr in mr.transforms]
+        ref = names[0]
+        ref_start = data.start_pose_world[ref]
+        merged["reference"] = ref
+        merged["t_s"] = last.t
+        merged["merges_with_accepted_pair"] = sum(1 for m in data.result.merges if m.n_accepted > 0)
+        first_acc = next((m.t for m in data.result.merges if m.n_accepted > 0), None)
+        merged["first_accepted_merge_t_s"] = first_acc
+        per = {}
+        for tr in mr.transforms:
+            true_rel = M.compose(M.inverse(ref_start), data.start_pose_world[tr.name])
+            e = {"accepted": bool(tr.accepted), "confidence": float(tr.confidence),
+                 "acceptance_index": float(tr.acceptance_index),
+                 "dx_m": float(tr.dx), "dy_m": float(tr.dy), "dyaw_rad": float(tr.dyaw)}
+            if tr.accepted and tr.name != ref:
+                te = M.transform_error(np.array([tr.dx, tr.dy, tr.dyaw]), true_rel)
+                e["trans_err_m"] = te["trans_err_m"]
+                e["rot_err_deg"] = te["rot_err_deg"]
+            per[tr.name] = e
+        merged["transforms"] = per
+        merged["n_accepted"] = sum(1 for tr in mr.transforms if tr.accepted and tr.name != ref)
+        merged.update(M.map_error(mr.merged, ref_start, truth_occ, truth_origin, resolution_m))
+    run = {
+        "world": data.config.world, "robots": data.config.robots, "particles": data.config.particles,
+        "ann": data.config.ann, "seed": data.config.seed, "kinematic": data.config.kinematic,
+        "noise": data.config.noise, "steps": data.steps, "sim_time_s": data.sim_time_s,
+        "wall_s": data.wall_s, "real_time_factor": data.sim_time_s / max(data.wall_s, 1e-9),
+        "failed_workers": data.result.failed_workers,
+    }
+    return {"run": run, "robots": robots, "merged": merged}
