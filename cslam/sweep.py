@@ -1,0 +1,369 @@
+"""Experiment grids: worlds x robots x particles x ANN on/off x seeds.
+
+One row per run is appended to `results.csv` as soon as that run finishes (the
+file is flushed and fsynced per row), so a crash loses at most the runs in
+flight; re-running the same sweep skips every row already there (keyed by
+world, robots, particles, ann, seed) and runs only the rest. Rows are
+identical for identical seeds on every backend except the timing columns
+(`wall_s`), which are named as such.
+
+Backends: a local process pool (concurrent.futures) by default, or Ray
+(`backend="ray"`, optional dependency) on a local instance or a cluster
+address. No scheduler of our own: both just map `run_one` over the grid.
+
+Config YAML (unknown keys are rejected):
+
+    name: thesis
+    worlds: [loop]
+    robots: [2]
+    particles: [30, 100, 300, 600]
+    ann: [on, off]          # on = the shipped model, off = none, or model folders
+    trials: 10              # seeds 0..9 (or `seeds: [..]`)
+    run:                    # any RunConfig field, applied to every run
+      max_duration_s: 200
+      kinematic: true
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import os
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cslam.errors import InputError
+
+KEY_COLUMNS = ["world", "robots", "particles", "ann", "seed"]
+TIMING_COLUMNS = ["wall_s"]
+COLUMNS = KEY_COLUMNS + [
+    "status", "error", "sim_time_s",
+    "map_err_mean_m", "map_err_p95_m", "ate_rmse_m", "loops_closed", "n_robots_evaluated",
+    "merged_accepted", "merged_map_err_mean_m", "merged_map_err_p95_m", "merged_trans_err_m", "merged_rot_err_deg",
+    "merged_completeness_mean_m",
+] + TIMING_COLUMNS
+
+_TOP_KEYS = {"name", "worlds", "robots", "particles", "ann", "trials", "seeds", "run"}
+
+
+@dataclass
+class SweepConfig:
+    name: str = "sweep"
+    worlds: list[str] = field(default_factory=lambda: ["lab"])
+    robots: list[int] = field(default_factory=lambda: [2])
+    particles: list[int] = field(default_factory=lambda: [30])
+    ann: list[str] = field(default_factory=lambda: ["on", "off"])
+    seeds: list[int] = field(default_factory=lambda: [0])
+    run: dict[str, Any] = field(default_factory=dict)
+
+    def grid(self) -> list[dict[str, Any]]:
+        """Every run of the sweep, in a fixed order."""
+        return [
+            {"world": w, "robots": int(r), "particles": int(p), "ann": str(a), "seed": int(s)}
+            for w, r, p, a, s in itertools.product(self.worlds, self.robots, self.particles, self.ann, self.seeds)
+        ]
+
+
+def load_sweep_config(path: str | Path) -> SweepConfig:
+    """Read a sweep YAML. Raises InputError naming the file and the field."""
+    import yaml
+
+    from cslam.runner import RunConfig
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such sweep config") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML: {exc}".splitlines()[0]) from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: a sweep config is a mapping of keys to values")
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        raise InputError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_TOP_KEYS))}")
+
+    def as_list(key: str, kind, default):
+        v = data.get(key, default)
+        v = v if isinstance(v, list) else [v]
+        try:
+            out = [kind(x) for x in v]
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: {key}: expected a list of {kind.__name__}, got {v!r}") from None
+        if not out:
+            raise InputError(f"{path}: {key}: must not be empty")
+        return out
+
+    cfg = SweepConfig(name=str(data.get("name", path.stem)))
+    cfg.worlds = as_list("worlds", str, cfg.worlds)
+    cfg.robots = as_list("robots", int, cfg.robots)
+    cfg.particles = as_list("particles", int, cfg.particles)
+    cfg.ann = [_ann_name(a) for a in as_list("ann", _ann_token, cfg.ann)]
+    if "seeds" in data and "trials" in data:
+        raise InputError(f"{path}: give either seeds or trials, not both")
+    if "trials" in data:
+        n = data["trials"]
+        if not isinstance(n, int) or n < 1:
+            raise InputError(f"{path}: trials: must be an integer >= 1, got {n!r}")
+        cfg.seeds = list(range(n))
+    else:
+        cfg.seeds = as_list("seeds", int, cfg.seeds)
+    for r in cfg.robots:
+        if r < 1:
+            raise InputError(f"{path}: robots: must be >= 1, got {r}")
+    for p in cfg.particles:
+        if p < 1:
+            raise InputError(f"{path}: particles: must be >= 1, got {p}")
+    run = data.get("run", {}) or {}
+    if not isinstance(run, dict):
+        raise InputError(f"{path}: run: expected a mapping")
+    allowed = {f.name for f in fields(RunConfig)} - {"world", "robots", "particles", "ann", "seed"}
+    bad = set(run) - allowed
+    if bad:
+        raise InputError(f"{path}: run: unknown key(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(allowed))}")
+    cfg.run = dict(run)
+    return cfg
+
+
+def _ann_token(v: Any) -> str:
+    # YAML reads bare on/off as booleans.
+    if v is True:
+        return "on"
+    if v is False:
+        return "off"
+    return str(v)
+
+
+def _ann_name(v: str) -> str:
+    return {"on": "default", "off": "none"}.get(v, v)
+
+
+def run_one(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any]:
+    """Run one grid point and return its results row (never raises for a failed run)."""
+    from cslam.runner import RunConfig, evaluate, simulate
+
+    row: dict[str, Any] = {k: job[k] for k in KEY_COLUMNS}
+    t0 = time.perf_counter()
+    try:
+        opts = {"workers": "local", **run_overrides}
+        cfg = RunConfig(world=job["world"], robots=job["robots"], particles=job["particles"], ann=job["ann"],
+                        seed=job["seed"], **opts)
+        m = evaluate(simulate(cfg, progress=False))
+        row.update(_row_from_metrics(m))
+        row["status"] = "ok"
+        row["error"] = ""
+    except Exception as exc:  # a failed run is a row, not a lost sweep
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+    row["wall_s"] = round(time.perf_counter() - t0, 3)
+    return row
+
+
+def _row_from_metrics(m: dict) -> dict[str, Any]:
+    robots = [r for r in m["robots"].values() if "map_err_mean_m" in r]
+    merged = m.get("merged", {})
+    tr = [t for t in merged.get("transforms", {}).values() if "trans_err_m" in t]
+    return {
+        "sim_time_s": round(m["run"]["sim_time_s"], 3),
+        "map_err_mean_m": _mean([r["map_err_mean_m"] for r in robots]),
+        "map_err_p95_m": _mean([r["map_err_p95_m"] for r in robots]),
+        "ate_rmse_m": _mean([r.get("ate_rmse_m", float("nan")) for r in robots]),
+        "loops_closed": sum(1 for r in robots if r.get("loop_closed")),
+        "n_robots_evaluated": len(robots),
+        "merged_accepted": merged.get("n_accepted", 0),
+        "merged_map_err_mean_m": merged.get("map_err_mean_m", float("nan")),
+        "merged_map_err_p95_m": merged.get("map_err_p95_m", float("nan")),
+        "merged_trans_err_m": _mean([t["trans_err_m"] for t in tr]),
+        "merged_rot_err_deg": _mean([t["rot_err_deg"] for t in tr]),
+        "merged_completeness_mean_m": merged.get("map_completeness_mean_m", float("nan")),
+    }
+
+
+def _mean(v: list[float]) -> float:
+    v = [x for x in v if x is not None and np.isfinite(x)]
+    return float(np.round(np.mean(v), 6)) if v else float("nan")
+
+
+def _row_key(row: dict[str, Any]) -> tuple:
+    return (str(row["world"]), int(row["robots"]), int(row["particles"]), str(row["ann"]), int(row["seed"]))
+
+
+def read_results(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return [r for r in csv.DictReader(f) if r.get("status")]
+
+
+def _append_row(path: Path, row: dict[str, Any]) -> None:
+    new = not path.exists() or path.stat().st_size == 0
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        if new:
+            w.writeheader()
+        w.writerow({k: _fmt(row.get(k, "")) for k in COLUMNS})
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(round(v, 6))
+    return v
+
+
+def run_sweep(cfg: SweepConfig, out: Path, *, backend: str = "local", workers: int | None = None,
+              address: str | None = None, progress: bool = True, limit: int | None = None) -> list[dict]:
+    """Run every grid point not yet in `out/results.csv`; returns all rows.
+
+    Args:
+        limit: run at most this many new jobs (for tests and partial runs).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = out / "results.csv"
+    _repair_tail(results)
+    done = {_row_key(r) for r in read_results(results)}
+    todo = [j for j in cfg.grid() if _row_key(j) not in done]
+    if limit is not None:
+        todo = todo[:limit]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", desc=f"sweep {cfg.name}", leave=False)
+    try:
+        for row in _execute(todo, cfg.run, backend=backend, workers=workers, address=address):
+            _append_row(results, row)
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return read_results(results)
+
+
+def _repair_tail(path: Path) -> None:
+    """Drop a half-written last line (a crash mid-write), so the file stays valid CSV."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        cut = data.rfind(b"\n")
+        with open(path, "wb") as f:
+            f.write(data[: cut + 1] if cut >= 0 else b"")
+
+
+def _execute(todo, overrides, *, backend, workers, address):
+    if not todo:
+        return
+    if backend == "local":
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        import multiprocessing as mp
+
+        n = workers or max(1, min(len(todo), os.cpu_count() or 1))
+        if n == 1:
+            for job in todo:
+                yield run_one(job, overrides)
+            return
+        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(run_one, job, overrides) for job in todo]
+            for fut in as_completed(futures):
+                yield fut.result()
+    elif backend == "ray":
+        try:
+            import ray
+        except ImportError:
+            raise InputError("--backend ray: the ray package is not installed (pip install 'cslam-lab[ray]')") from None
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=workers or os.cpu_count(), log_to_driver=False, include_dashboard=False)
+        remote = ray.remote(num_cpus=1)(run_one)
+        pending = [remote.remote(job, overrides) for job in todo]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    else:
+        raise InputError(f"--backend: unknown {backend!r} (local or ray)")
+
+
+def summarize(rows: list[dict], out: Path) -> dict:
+    """Write summary.md and the plots from the rows; returns the summary figures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    ok = [r for r in rows if r.get("status") == "ok"]
+    groups: dict[tuple, list[dict]] = {}
+    for r in ok:
+        groups.setdefault((r["world"], int(r["robots"]), int(r["particles"]), r["ann"]), []).append(r)
+
+    def col(rs, k):
+        return np.array([float(r[k]) for r in rs if r.get(k) not in ("", None) and np.isfinite(float(r[k]))])
+
+    table = []
+    for (w, nr, p, a), rs in sorted(groups.items()):
+        me, mm = col(rs, "map_err_mean_m"), col(rs, "merged_map_err_mean_m")
+        loops = int(sum(int(r["loops_closed"]) for r in rs))
+        table.append({
+            "world": w, "robots": nr, "particles": p, "ann": a, "runs": len(rs),
+            "map_err_mean_m": float(me.mean()) if me.size else float("nan"),
+            "map_err_std_m": float(me.std()) if me.size else float("nan"),
+            "merged_map_err_mean_m": float(mm.mean()) if mm.size else float("nan"),
+            "merged_map_err_std_m": float(mm.std()) if mm.size else float("nan"),
+            "loops_closed": loops, "loops_possible": int(sum(int(r["n_robots_evaluated"]) for r in rs)),
+            "merge_success": int(sum(1 for r in rs if int(r["merged_accepted"]) > 0)),
+        })
+    lines = [f"# Sweep summary ({len(ok)} runs ok, {len(rows) - len(ok)} failed)", "",
+             "| world | robots | particles | ann | runs | map err (m) | merged map err (m) | loops closed | merges accepted |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for t in table:
+        lines.append(f"| {t['world']} | {t['robots']} | {t['particles']} | {t['ann']} | {t['runs']} | "
+                     f"{t['map_err_mean_m']:.3f} +/- {t['map_err_std_m']:.3f} | "
+                     f"{t['merged_map_err_mean_m']:.3f} +/- {t['merged_map_err_std_m']:.3f} | "
+                     f"{t['loops_closed']}/{t['loops_possible']} | {t['merge_success']}/{t['runs']} |")
+    # ANN effect per world/particles: merged-map error reduction, same seeds.
+    lines += ["", "ANN effect (merged-map error, same seeds): reduction = 1 - err_ann / err_no_ann", ""]
+    for (w, nr, p, a), rs in sorted(groups.items()):
+        if a != "default":
+            continue
+        off = groups.get((w, nr, p, "none"))
+        if not off:
+            continue
+        on_e, off_e = col(rs, "merged_map_err_mean_m"), col(off, "merged_map_err_mean_m")
+        if on_e.size and off_e.size:
+            lines.append(f"- {w}, {nr} robots, {p} particles: {100 * (1 - on_e.mean() / off_e.mean()):.0f} %")
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for a, style in (("default", "-o"), ("none", "--s")):
+        sel = [t for t in table if t["ann"] == a]
+        for w in sorted({t["world"] for t in sel}):
+            s = sorted([t for t in sel if t["world"] == w], key=lambda t: t["particles"])
+            if not s:
+                continue
+            ps = [t["particles"] for t in s]
+            label = f"{w}, {'ANN' if a == 'default' else 'no ANN'}"
+            axes[0].errorbar(ps, [t["merged_map_err_mean_m"] for t in s], yerr=[t["merged_map_err_std_m"] for t in s],
+                             fmt=style, capsize=3, label=label)
+            axes[1].plot(ps, [t["loops_closed"] for t in s], style, label=label)
+            axes[2].plot(ps, [t["merge_success"] / max(t["runs"], 1) for t in s], style, label=label)
+    axes[0].set_ylabel("merged map error (m)")
+    axes[1].set_ylabel("loops closed (count)")
+    axes[2].set_ylabel("merge success rate")
+    for ax in axes:
+        ax.set_xlabel("particles")
+        ax.set_xscale("log")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "sweep_plots.png", dpi=110)
+    plt.close(fig)
+    return {"groups": table, "runs_ok": len(ok), "runs_failed": len(rows) - len(ok)}
