@@ -1,0 +1,342 @@
+"""CARMEN log reader (`.clf` / `.log`): FLASER, RLASER, ROBOTLASER1, ODOM, PARAM.
+
+Line formats, as CARMEN's logger writes them (the trailing three fields of every
+message are `ipc_timestamp ipc_hostname logger_timestamp`):
+
+    PARAM name value ...
+    ODOM x y theta tv rv accel ...
+    FLASER n r_1..r_n x y theta odom_x odom_y odom_theta ...     (RLASER alike)
+    ROBOTLASER1 type start_angle fov resolution max_range accuracy remission_mode
+                n r_1..r_n m rem_1..rem_m laser_x laser_y laser_theta
+                robot_x robot_y robot_theta tv rv forward_safety side_safety turn_axis ...
+
+In FLASER/RLASER `x y theta` is the laser's pose and `odom_*` the robot's, so
+the laser's mounting offset is their difference (fr079: -0.04 m along x, as
+its PARAM robot_frontlaser_offset says). The reading's timestamp is the
+ipc_timestamp, the one the Kuemmerle relation files refer to.
+
+Beam angles of the old FLASER/RLASER lines follow CARMEN's own reader
+(readlog.c): the first beam at -fov/2, resolution from the PARAM
+`laser_front_laser_resolution` when the log has it, else guessed from the beam
+count (180/181 -> 1 deg, 360/361 -> 0.5 deg, 400/401 -> 0.25 deg); an even
+beam count drops the last beam of the 180-degree sweep (180 beams: -90..+89 deg).
+
+No-returns: a SICK reports "nothing seen" as its maximum value (81.91 in fr079
+and mit-csail, 50.0 in aces). `max_range_m` is the smaller of the log's stated
+maximum (PARAM robot_front_laser_max, ROBOTLASER1 max_range) and the largest
+reading in the log, so those values fall on or above it: no-returns by the
+`ScanSpec` rule.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from cslam.errors import InputError
+from cslam.io.logs import LaserReading, LogData, wrap_angle
+from cslam.scan import ScanSpec
+
+LASER_TAGS = ("ROBOTLASER1", "FLASER", "RLASER")
+_MAX_REASONS = 100
+
+
+class _BadLine(Exception):
+    """A malformed line; the message says what is wrong."""
+
+
+def _floats(tokens: list[str], first_field: int) -> np.ndarray:
+    """Convert tokens to float64, naming the first non-numeric field on failure."""
+    try:
+        return np.array(tokens, dtype=np.float64)
+    except ValueError:
+        for k, tok in enumerate(tokens):
+            try:
+                float(tok)
+            except ValueError:
+                raise _BadLine(f"field {first_field + k} ({tok[:20]!r}) is not a number") from None
+        raise
+
+
+def _int_field(tok: str, k: int, what: str) -> int:
+    try:
+        value = int(tok)
+    except ValueError:
+        raise _BadLine(f"field {k} ({what}) is not an integer: {tok[:20]!r}") from None
+    if value <= 0:
+        raise _BadLine(f"field {k} ({what}) must be positive, got {value}")
+    return value
+
+
+def _parse_odom(tok: list[str]) -> tuple[float, np.ndarray]:
+    if len(tok) != 10:
+        raise _BadLine(f"ODOM expects 10 fields, got {len(tok)}")
+    v = _floats(tok[1:8], 1)
+    if not np.all(np.isfinite(v)):
+        raise _BadLine("ODOM has a non-finite pose or timestamp")
+    return float(v[6]), v[:3]
+
+
+def _parse_flaser(tok: list[str]) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, tuple]:
+    """(t, ranges, laser_pose, robot_pose, config=(n,)) of a FLASER/RLASER line."""
+    if len(tok) < 2:
+        raise _BadLine(f"{tok[0]} line has no beam count")
+    n = _int_field(tok[1], 1, "num_readings")
+    if len(tok) != n + 11:
+        raise _BadLine(f"{tok[0]} with {n} ranges expects {n + 11} fields, got {len(tok)}")
+    v = _floats(tok[2 : n + 9], 2)
+    _floats([tok[n + 10]], n + 10)  # logger timestamp: must be a number, unused
+    tail = v[n:]
+    if not np.all(np.isfinite(tail)):
+        raise _BadLine(f"{tok[0]} has a non-finite pose or timestamp")
+    return float(tail[6]), v[:n], tail[0:3], tail[3:6], (n,)
+
+
+def _parse_robotlaser(tok: list[str]) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, tuple]:
+    """(t, ranges, laser_pose, robot_pose, config) of a ROBOTLASER1 line."""
+    if len(tok) < 10:
+        raise _BadLine(f"ROBOTLASER1 expects at least 24 fields, got {len(tok)}")
+    cfg = _floats(tok[2:7], 2)
+    n = _int_field(tok[8], 8, "num_readings")
+    if len(tok) < n + 10:
+        raise _BadLine(f"ROBOTLASER1 with {n} ranges is truncated ({len(tok)} fields)")
+    try:
+        m = int(tok[9 + n])
+    except ValueError:
+        raise _BadLine(f"field {9 + n} (num_remissions) is not an integer: {tok[9 + n][:20]!r}") from None
+    if m < 0:
+        raise _BadLine(f"field {9 + n} (num_remissions) is negative")
+    if len(tok) != n + m + 24:
+        raise _BadLine(f"ROBOTLASER1 with {n} ranges and {m} remissions expects {n + m + 24} fields, got {len(tok)}")
+    ranges = _floats(tok[9 : 9 + n], 9)
+    k = 10 + n + m
+    tail = _floats(tok[k : k + 12], k)
+    _floats([tok[k + 13]], k + 13)
+    if not (np.all(np.isfinite(tail)) and np.all(np.isfinite(cfg))):
+        raise _BadLine("ROBOTLASER1 has a non-finite pose, timestamp or configuration")
+    start, fov, res, max_range = (float(x) for x in cfg[:4])
+    if res <= 0 or max_range <= 0:
+        raise _BadLine("ROBOTLASER1 needs a positive angular resolution and maximum range")
+    return float(tail[11]), ranges, tail[0:3], tail[3:6], (n, start, fov, res, max_range)
+
+
+def _relative(robot: np.ndarray, laser: np.ndarray) -> np.ndarray:
+    """(N,3) poses of `laser` in the frames of `robot` (both (N,3) world poses)."""
+    dx = laser[:, 0] - robot[:, 0]
+    dy = laser[:, 1] - robot[:, 1]
+    c, s = np.cos(robot[:, 2]), np.sin(robot[:, 2])
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(laser[:, 2] - robot[:, 2])], axis=1)
+
+
+def _param_float(params: dict[str, str], name: str) -> float | None:
+    try:
+        value = float(params[name])
+    except (KeyError, ValueError):
+        return None
+    return value if np.isfinite(value) else None
+
+
+def _guess_resolution_deg(n: int) -> float:
+    """CARMEN's guess for a SICK whose configuration the log does not state."""
+    if n in (180, 181):
+        return 1.0
+    if n in (360, 361):
+        return 0.5
+    if n in (400, 401):
+        return 0.25
+    return 180.0 / max(n - 1, 1)
+
+
+def _flaser_angles(n: int, params: dict[str, str], side: str) -> np.ndarray:
+    res_deg = _param_float(params, f"laser_{side}_laser_resolution")
+    if res_deg is None or res_deg <= 0 or (n - 1) * res_deg > 360.0:
+        res_deg = _guess_resolution_deg(n)
+    fov_deg = _param_float(params, f"laser_{side}_laser_fov")
+    if fov_deg is None or not (0 < fov_deg <= 360.0):
+        # odd counts include both ends of the sweep; even ones drop the last beam
+        fov_deg = (n - 1) * res_deg if n % 2 else n * res_deg
+    return np.deg2rad(-0.5 * fov_deg + res_deg * np.arange(n))
+
+
+def _laser_offset(rel: np.ndarray, params: dict[str, str], tag: str) -> tuple[float, float, float]:
+    """Mounting offset: from the laser/robot pose pairs when they agree, else PARAM."""
+    side = "rear" if tag == "RLASER" else "front"
+    param_x = _param_float(params, f"robot_{side}laser_offset")
+    median = np.median(rel, axis=0)
+    consistent = np.all(np.abs(rel[:, :2] - median[:2]) < 1e-3) and np.all(
+        np.abs(wrap_angle(rel[:, 2] - median[2])) < 1e-3
+    )
+    if consistent:
+        if param_x is not None and abs(param_x - median[0]) < 1e-3 and abs(median[1]) < 1e-3:
+            median[0], median[1] = param_x, 0.0  # the stated value, without rounding noise
+        return tuple(float(np.round(v, 6)) for v in median)  # type: ignore[return-value]
+    # laser pose is a corrected pose, not a rigid offset: trust the parameters
+    yaw = np.pi if tag == "RLASER" else 0.0
+    return (param_x or 0.0, 0.0, float(wrap_angle(yaw)))
+
+
+def read_carmen(
+    path: str | Path,
+    *,
+    skip_bad: bool = False,
+    laser: str | None = None,
+    max_range_m: float | None = None,
+) -> LogData:
+    """Read a CARMEN log.
+
+    Args:
+        path: the log file.
+        skip_bad: skip malformed laser/ODOM/PARAM lines (and laser lines whose
+            timestamp does not increase) and count them instead of raising.
+        laser: "FLASER", "RLASER" or "ROBOTLASER1"; default the first present
+            of ROBOTLASER1, FLASER, RLASER. Other laser lines are ignored.
+        max_range_m: no-return threshold; default from the log (module docstring).
+
+    Returns:
+        LogData with one reading per laser line.
+
+    Raises:
+        InputError: `file:line: what` for a malformed line; empty file; no laser lines.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8", errors="replace")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    lines = text.splitlines()
+    if not any(line.strip() for line in lines):
+        raise InputError(f"{path}: empty file")
+
+    tags: Counter[str] = Counter()
+    buckets: dict[str, list[tuple[int, list[str]]]] = {t: [] for t in (*LASER_TAGS, "ODOM", "PARAM")}
+    for lineno, line in enumerate(lines, start=1):
+        tok = line.split()
+        if not tok or tok[0].startswith("#"):
+            continue
+        tags[tok[0]] += 1
+        if tok[0] in buckets:
+            buckets[tok[0]].append((lineno, tok))
+
+    if laser is None:
+        laser = next((t for t in LASER_TAGS if buckets[t]), None)
+        if laser is None:
+            raise InputError(f"{path}: no laser lines ({', '.join(LASER_TAGS)}) in {len(lines)} lines")
+    elif laser not in LASER_TAGS:
+        raise InputError(f"laser: must be one of {', '.join(LASER_TAGS)}, got {laser!r}")
+    elif not buckets[laser]:
+        raise InputError(f"{path}: no {laser} lines")
+
+    bad: list[tuple[int, str]] = []
+
+    params: dict[str, str] = {}
+    for lineno, tok in buckets["PARAM"]:
+        if len(tok) < 3:
+            bad.append((lineno, f"PARAM expects a name and a value, got {len(tok)} fields"))
+            continue
+        params[tok[1]] = tok[2]
+
+    odom_t: list[float] = []
+    odom_p: list[np.ndarray] = []
+    duplicates = 0
+    for lineno, tok in buckets["ODOM"]:
+        try:
+            t, pose = _parse_odom(tok)
+        except _BadLine as exc:
+            bad.append((lineno, str(exc)))
+            continue
+        if odom_t and t <= odom_t[-1]:
+            if t == odom_t[-1] and np.array_equal(pose, odom_p[-1]):
+                duplicates += 1  # a re-sent message (aces has one): same data, nothing lost
+                continue
+            bad.append((lineno, f"ODOM timestamp {t:.6f} does not increase (previous {odom_t[-1]:.6f})"))
+            continue
+        odom_t.append(t)
+        odom_p.append(pose)
+
+    parse = _parse_robotlaser if laser == "ROBOTLASER1" else _parse_flaser
+    parsed: list[tuple[int, tuple]] = []
+    for lineno, tok in buckets[laser]:
+        try:
+            parsed.append((lineno, parse(tok)))
+        except _BadLine as exc:
+            bad.append((lineno, str(exc)))
+
+    # one beam geometry per log: lines that disagree with most of them are malformed
+    if parsed:
+        config = Counter(p[4] for _, p in parsed).most_common(1)[0][0]
+        kept = []
+        for lineno, p in parsed:
+            if p[4] != config:
+                bad.append((lineno, f"{laser} configuration {p[4]} differs from the log's {config}"))
+            else:
+                kept.append((lineno, p))
+        parsed = kept
+
+    readings_rows: list[tuple[int, tuple]] = []
+    last_t = -np.inf
+    for lineno, p in parsed:
+        if p[0] <= last_t:
+            bad.append((lineno, f"{laser} timestamp {p[0]:.6f} does not increase (previous {last_t:.6f})"))
+            continue
+        last_t = p[0]
+        readings_rows.append((lineno, p))
+
+    bad.sort()
+    if bad and not skip_bad:
+        lineno, what = bad[0]
+        raise InputError(f"{path}:{lineno}: {what}")
+    if not readings_rows:
+        raise InputError(f"{path}: no valid {laser} lines ({len(buckets[laser])} found, all malformed)")
+
+    t = np.array([p[0] for _, p in readings_rows])
+    ranges = np.array([p[1] for _, p in readings_rows], dtype=np.float32)
+    laser_poses = np.array([p[2] for _, p in readings_rows])
+    robot_poses = np.array([p[3] for _, p in readings_rows])
+    robot_poses[:, 2] = wrap_angle(robot_poses[:, 2])
+
+    n = ranges.shape[1]
+    side = "rear" if laser == "RLASER" else "front"
+    if laser == "ROBOTLASER1":
+        _, start, _fov, res, declared_max = config
+        angles = start + res * np.arange(n)
+    else:
+        angles = _flaser_angles(n, params, side)
+        declared_max = _param_float(params, f"robot_{side}_laser_max")
+    if max_range_m is None:
+        finite = ranges[np.isfinite(ranges)]
+        observed = float(finite.max()) if finite.size else np.inf
+        max_range_m = min(declared_max, observed) if declared_max and declared_max > 0 else observed
+        if not np.isfinite(max_range_m) or max_range_m <= 0:
+            raise InputError(f"{path}: no finite positive range in any {laser} line")
+    # ranges are float32: a threshold just above float32(v) would make the
+    # no-return value v a return once ranges are widened to float64
+    max_range_m = min(float(max_range_m), float(np.float32(max_range_m)))
+    offset = _laser_offset(_relative(robot_poses, laser_poses), params, laser)
+    spec = ScanSpec(angles, 0.0, float(max_range_m), offset)
+
+    readings = [LaserReading(float(t[i]), ranges[i], robot_poses[i]) for i in range(len(t))]
+    odometry = None
+    if odom_t:
+        odom_poses = np.array(odom_p)
+        odom_poses[:, 2] = wrap_angle(odom_poses[:, 2])
+        odometry = (np.array(odom_t), odom_poses)
+    known = {*LASER_TAGS, "ODOM", "PARAM"}
+    ignored = sum(c for tag, c in tags.items() if tag not in known) + sum(
+        len(buckets[tg]) for tg in LASER_TAGS if tg != laser
+    )
+    stats = {f"lines_{tag}": c for tag, c in sorted(tags.items())}
+    stats["readings"] = len(readings)
+    stats["duplicate_odom_lines"] = duplicates
+    return LogData(
+        readings=readings,
+        spec=spec,
+        skipped_lines=len(bad),
+        source=path,
+        odometry=odometry,
+        ignored_lines=ignored,
+        skip_reasons=[f"{path}:{ln}: {what}" for ln, what in bad[:_MAX_REASONS]],
+        params=params,
+        stats=stats,
+    )
