@@ -1,0 +1,10 @@
+# Body speed and acceleration limits of turtlebot3_waffle.urdf (URDF has no
+# element for them). Values as ROBOTIS publishes them for the Waffle
+# (max linear 0.26 m/s, max angular 1.82 rad/s; the navigation stack's
+# angular acceleration limit). Wheel speed and torque limits live in the URDF.
+v_max_mps: 0.26
+w_max_radps: 1.82
+# The navigation stack allows 2.5 m/s^2; in PyBullet that makes the wheels
+# slip while accelerating (about 8 mrad of heading per start), 1.0 does not.
+a_max_mps2: 1.0
+alpha_max_radps2: 3.2
