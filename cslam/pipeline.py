@@ -11,6 +11,14 @@ any ParallelEnv that keeps the contract can feed it. Ground truth never enters.
 
 A robot whose agent leaves the env (failure, termination) is finished: its map
 so far stays in every later merge.
+
+Maps travel to the merger, hosted on the reference robot (the first agent),
+over a `cslam.link.Link`: each exchange a robot sends its latest map, which may
+be lost (drop rate, out of range) or arrive late; the merger always uses the
+latest map it has received from each robot, so a lossy link makes merges late,
+never wrong. Distances between robots for the link's range come from the
+caller (in simulation, the true positions: the radio lives in the real world),
+and never reach SLAM.
 """
 
 from __future__ import annotations
@@ -31,11 +39,14 @@ class PipelineConfig:
         merge_every_s: sim seconds between map exchanges.
         merge_method: "ours" or "mexplore".
         workers: "process" (one worker process per robot) or "local" (in-process, for tests).
+        link: the map-sharing link from each robot to the merger, which runs on
+            the reference robot (the first agent); None is a perfect link.
     """
 
     merge_every_s: float = 10.0
     merge_method: str = "ours"
     workers: str = "process"
+    link: object = None  # cslam.link.LinkConfig; None = a perfect link
 
     def __post_init__(self) -> None:
         if not (self.merge_every_s > 0):
@@ -60,6 +71,7 @@ class PipelineResult:
     robots: dict[str, SlamResult]
     merges: list[MergeRecord]
     failed_workers: dict[str, str] = field(default_factory=dict)
+    link_stats: dict = field(default_factory=dict)
 
 
 def get_worker(name: str, spec: ScanSpec, slam_config, seed: int, kind: str):
@@ -96,10 +108,23 @@ class CslamPipeline:
         self.failed_workers: dict[str, str] = {}
         self.merges: list[MergeRecord] = []
         self._next_merge_t = config.merge_every_s
+        from cslam.link import Link, LinkConfig
+
+        self.link = Link(config.link or LinkConfig(), np.random.default_rng(self._seed + 99))
+        self._received: dict[str, Snapshot] = {}
+        self._positions: dict[str, np.ndarray] = {}
 
     # -- the step, as pseudocode ---------------------------------------------------
-    def step(self, observations: dict, t: float) -> MergeRecord | None:
-        """Feed one env step's observations taken at sim time `t`; merge when due."""
+    def step(self, observations: dict, t: float, positions: dict | None = None) -> MergeRecord | None:
+        """Feed one env step's observations taken at sim time `t`; merge when due.
+
+        Args:
+            observations: {agent: {"scan", "intensity", "odom"}} of the agents still alive.
+            t: sim time of the observations.
+            positions: {agent: (x, y)} for the link's range model only (optional).
+        """
+        if positions:
+            self._positions.update({a: np.asarray(p, dtype=np.float64)[:2] for a, p in positions.items()})
         ranges = self._correct(observations)
         for agent in observations:
             self._submit(agent, observations[agent]["odom"], ranges[agent], t)
@@ -163,11 +188,28 @@ class CslamPipeline:
                 self._mark_failed(agent, exc)
         return {a: self._last[a] for a in self.agents if a in self._last}
 
+    def _exchange(self, t: float) -> dict[str, Snapshot]:
+        """Each robot sends its latest map to the merger host; returns what the host has."""
+        host = self.agents[0]
+        snaps = self.snapshots()
+        for a, snap in snaps.items():
+            if a == host:
+                self._received[a] = snap
+                continue
+            if a in self._finished and a in self._received and self._received[a] is snap:
+                continue  # a finished robot's last map already arrived
+            p_a, p_h = self._positions.get(a), self._positions.get(host)
+            dist = float(np.hypot(*(p_a - p_h))) if p_a is not None and p_h is not None else 0.0
+            self.link.send(t, a, host, snap, dist)
+        for src, _dst, payload, _t_sent in self.link.deliver(t):
+            self._received[src] = payload
+        return dict(self._received)
+
     def merge(self, t: float) -> MergeRecord | None:
-        """Merge the robots' latest maps (no start poses given to the merger)."""
+        """Merge the latest maps the merger host has received (no start poses given)."""
         from cslam.merge.api import merge_maps
 
-        snaps = self.snapshots()
+        snaps = self._exchange(t)
         names = [a for a in self.agents if a in snaps and snaps[a].n_processed > 0]
         if len(names) < 2:
             return None
@@ -186,7 +228,8 @@ class CslamPipeline:
         del final_merge  # kept in self.merges
         for agent in self.active_agents():
             self.finish_agent(agent)
-        return PipelineResult(robots=dict(self._finished), merges=list(self.merges), failed_workers=dict(self.failed_workers))
+        return PipelineResult(robots=dict(self._finished), merges=list(self.merges),
+                              failed_workers=dict(self.failed_workers), link_stats=self.link.stats())
 
     def close(self) -> None:
         for w in self.slam.values():

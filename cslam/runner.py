@@ -36,6 +36,8 @@ class RunConfig:
         slam_profile: "turtlebot3" (default) or "sick", or a SlamConfig YAML path.
         workers: "process" (one SLAM process per robot) or "local".
         gif: write an animation of the mapping.
+        faults: fault schedule for the env (`sim.faults`: robot_failures, sensor, wheel_slip).
+        link: map-sharing link (`cslam.link`: drop_rate, delay_s, range_m).
         env_cfg: extra keyword arguments for `sim.env.parallel_env`.
     """
 
@@ -53,6 +55,8 @@ class RunConfig:
     workers: str = "process"
     merge_method: str = "ours"
     gif: bool = False
+    faults: dict | None = None
+    link: dict | None = None
     env_cfg: dict = field(default_factory=dict)
 
     def validate(self) -> "RunConfig":
@@ -67,6 +71,45 @@ class RunConfig:
         if not (self.merge_every_s > 0):
             raise InputError(f"--merge-every must be > 0, got {self.merge_every_s}")
         return self
+
+
+def load_run_config(path: str | Path, **overrides) -> RunConfig:
+    """A RunConfig from YAML (keys as RunConfig's fields; unknown keys refused).
+
+    Raises:
+        InputError: unreadable file, bad YAML, unknown key, wrong type.
+    """
+    import dataclasses
+
+    import yaml
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such run config") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: a run config is a mapping of keys to values")
+    known = {f.name: f for f in dataclasses.fields(RunConfig)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    kinds = {"world": str, "robots": int, "particles": int, "ann": str, "max_duration_s": float, "steps": int,
+             "merge_every_s": float, "seed": int, "kinematic": bool, "noise": bool, "slam_profile": str,
+             "workers": str, "merge_method": str, "gif": bool, "faults": dict, "link": dict, "env_cfg": dict}
+    for k, v in data.items():
+        kind = kinds[k]
+        if v is None and k in ("steps", "faults", "link"):
+            continue
+        ok = isinstance(v, kind) and not (kind in (int, float) and isinstance(v, bool))
+        if kind is float and isinstance(v, int) and not isinstance(v, bool):
+            ok = True
+        if not ok:
+            raise InputError(f"{path}: {k}: expected {kind.__name__}, got {type(v).__name__} {v!r}")
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    return RunConfig(**data).validate()
 
 
 @dataclass
@@ -85,6 +128,12 @@ class RunData:
     steps: int
     collisions: dict[str, int]
     frames: list = field(default_factory=list)  # (t, {agent: OccupancyMap}, merged or None)
+
+
+def _link_config(link: dict | None):
+    from cslam.link import LinkConfig
+
+    return LinkConfig.from_config(link, source="link") if link else None
 
 
 def slam_config_for(cfg: RunConfig):
@@ -123,6 +172,8 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
     env_cfg = dict(cfg.env_cfg)
     env_cfg.setdefault("kinematic", cfg.kinematic)
     env_cfg.setdefault("noise", cfg.noise)
+    if cfg.faults:
+        env_cfg["faults"] = cfg.faults
     env = parallel_env(world=cfg.world, num_robots=cfg.robots, seed=cfg.seed, **env_cfg)
     obs, infos = env.reset(seed=cfg.seed)
     agents = list(env.agents)
@@ -135,7 +186,8 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
         models = {a: models.for_robot(i) for i, a in enumerate(agents)}
     pipeline = CslamPipeline(
         agents, spec, slam_config_for(cfg), models,
-        PipelineConfig(merge_every_s=cfg.merge_every_s, merge_method=cfg.merge_method, workers=cfg.workers),
+        PipelineConfig(merge_every_s=cfg.merge_every_s, merge_method=cfg.merge_method, workers=cfg.workers,
+                       link=_link_config(cfg.link)),
         seed=cfg.seed,
     )
     desc = env.robot_description
@@ -167,7 +219,8 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
                 truth_t[a].append(t)
                 truth_p[a].append(np.asarray(infos[a]["pose"], dtype=np.float64))
                 collisions[a] += int(bool(infos[a].get("collision", False)))
-            rec = pipeline.step(obs, t)
+            positions = {a: infos[a]["pose"][:2] for a in obs}  # for the radio's range only
+            rec = pipeline.step(obs, t, positions)
             if rec is not None:
                 if cfg.gif:
                     snaps = pipeline.snapshots()
@@ -275,5 +328,7 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
         "noise": data.config.noise, "steps": data.steps, "sim_time_s": data.sim_time_s,
         "wall_s": data.wall_s, "real_time_factor": data.sim_time_s / max(data.wall_s, 1e-9),
         "failed_workers": data.result.failed_workers,
+        "link": data.result.link_stats,
+        "faults": data.config.faults or {},
     }
     return {"run": run, "robots": robots, "merged": merged}

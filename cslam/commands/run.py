@@ -1,45 +1,56 @@
-"""`cslam run`: the main job. Simulate N robots, run CSLAM, merge, evaluate."""
+"""`cslam run`: the main job. Simulate N robots, run CSLAM, merge, evaluate.
+
+Options left out take their value from `--config YAML` when given, else from
+`cslam.runner.RunConfig`'s defaults (lab, 2 robots, 100 particles, shipped ANN).
+"""
 
 from __future__ import annotations
 
 import argparse
-
-from cslam.commands.common import add_common, prepare_out, write_json
+from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--world", default="lab", help="world name (lab, loop, office, maze) or path (YAML world or map_server map)")
-    p.add_argument("--robots", type=int, default=2, help="number of robots (default 2)")
-    p.add_argument("--particles", type=int, default=100, help="particles per robot (default 100)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="run config YAML (RunConfig keys, plus faults: and link:); options given here override it")
+    p.add_argument("--world", default=None, help="world name (lab, loop, office, maze) or path (YAML world or map_server map); default lab")
+    p.add_argument("--robots", type=int, default=None, help="number of robots (default 2)")
+    p.add_argument("--particles", type=int, default=None, help="particles per robot (default 100)")
     ann = p.add_mutually_exclusive_group()
-    ann.add_argument("--ann", dest="ann", action="store_const", const="default", default="default",
-                     help="correct ranges with the shipped ANN sensor model (default)")
+    ann.add_argument("--ann", dest="ann", action="store_const", const="default", default=None,
+                     help="correct ranges with the shipped ANN sensor model (the default)")
     ann.add_argument("--no-ann", dest="ann", action="store_const", const="none", help="raw ranges, no correction")
     ann.add_argument("--ann-model", dest="ann", metavar="DIR[,DIR...]",
                      help="ANN model folder, or one folder per robot, comma-separated")
-    p.add_argument("--steps", type=int, default=None, help="control steps (0.2 s each) to run; default: until routes are done")
-    p.add_argument("--duration", type=float, default=240.0, help="max sim seconds (default 240)")
-    p.add_argument("--merge-every", type=float, default=10.0, metavar="SECONDS", help="sim seconds between map exchanges")
-    p.add_argument("--merge-method", choices=["ours", "mexplore"], default="ours")
-    p.add_argument("--profile", default="turtlebot3", help="SLAM profile (turtlebot3, sick) or a config YAML")
-    p.add_argument("--fast", action="store_true", help="kinematic fast mode of the simulator (no dynamics)")
-    p.add_argument("--noise-free", action="store_true", help="noise-free sensor (ground-truth ranges)")
-    p.add_argument("--local-workers", action="store_true", help="run every robot's SLAM in this process")
-    p.add_argument("--gif", action="store_true", help="write mapping.gif, the maps at every exchange")
+    p.add_argument("--steps", type=int, default=None, help="control steps (0.2 s each); default: until routes are done")
+    p.add_argument("--duration", dest="max_duration_s", type=float, default=None, help="max sim seconds (default 240)")
+    p.add_argument("--merge-every", dest="merge_every_s", type=float, default=None, metavar="SECONDS",
+                   help="sim seconds between map exchanges (default 10)")
+    p.add_argument("--merge-method", choices=["ours", "mexplore"], default=None)
+    p.add_argument("--profile", dest="slam_profile", default=None, help="SLAM profile (turtlebot3, sick) or a config YAML")
+    p.add_argument("--fast", dest="kinematic", action="store_const", const=True, default=None,
+                   help="kinematic fast mode of the simulator (no dynamics)")
+    p.add_argument("--noise-free", dest="noise", action="store_const", const=False, default=None,
+                   help="noise-free sensor (ground-truth ranges)")
+    p.add_argument("--local-workers", dest="workers", action="store_const", const="local", default=None,
+                   help="run every robot's SLAM in this process")
+    p.add_argument("--gif", action="store_const", const=True, default=None, help="write mapping.gif")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_common(p, default_out="runs/run")
+    p.add_argument("--seed", type=int, default=None, help="seed of every random generator (default 0)")
+    p.add_argument("--out", type=Path, default=Path("runs/run"), help="output folder (default runs/run)")
+
+
+_FIELDS = ("world", "robots", "particles", "ann", "steps", "max_duration_s", "merge_every_s", "merge_method",
+           "slam_profile", "kinematic", "noise", "workers", "gif", "seed")
 
 
 def main(args: argparse.Namespace) -> int:
+    from cslam.commands.common import prepare_out, write_json
     from cslam.report import mapping_gif, summary_figure, write_outputs
-    from cslam.runner import RunConfig, evaluate, simulate
+    from cslam.runner import RunConfig, evaluate, load_run_config, simulate
 
-    cfg = RunConfig(
-        world=args.world, robots=args.robots, particles=args.particles, ann=args.ann,
-        max_duration_s=args.duration, steps=args.steps, merge_every_s=args.merge_every, seed=args.seed,
-        kinematic=args.fast, noise=not args.noise_free, slam_profile=args.profile,
-        workers="local" if args.local_workers else "process", merge_method=args.merge_method, gif=args.gif,
-    ).validate()
+    given = {k: getattr(args, k) for k in _FIELDS if getattr(args, k) is not None}
+    cfg = load_run_config(args.config, **given) if args.config else RunConfig(**given).validate()
     out = prepare_out(args.out)
     data = simulate(cfg, progress=not args.quiet)
     metrics = evaluate(data)
