@@ -12,7 +12,7 @@ import numpy as np
 import pybullet as p
 
 from sim.errors import SimInputError
-from sim.worlds import WorldSpec
+from sim.worldspec import WorldSpec
 
 FLOOR_REFLECTIVITY = 0.3
 

@@ -12,6 +12,7 @@ import yaml
 from scipy import ndimage
 
 from sim.errors import SimInputError
+from sim.astar import astar_grid
 from sim.paths import WORLDS_DIR
 from sim.worlds import (
     ROBOT_RADIUS_M,
@@ -456,3 +457,95 @@ def test_map_without_free_space_is_refused(tmp_path):
     path = write_map(tmp_path, img)
     with pytest.raises(SimInputError, match=r"room\.yaml: cannot generate spawns and routes for 4 robots"):
         load_world(path)
+
+
+# --------------------------------------------------------------------------- A* (numba)
+
+
+def _path_cost(path: np.ndarray, cost: np.ndarray) -> float:
+    step = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    c = cost[path[:, 1], path[:, 0]]
+    return float((step * 0.5 * (c[:-1] + c[1:])).sum())
+
+
+def test_astar_goes_around_a_wall_on_the_shortest_8_connected_path():
+    region = np.ones((20, 20), dtype=bool)
+    region[0:15, 10] = False  # wall at x = 10 from y = 0 to 14: the only way past is y >= 15
+    path = astar_grid(region, np.ones((20, 20)), (5, 5), (15, 5))
+    assert path.dtype == np.int64 and path[0].tolist() == [5, 5] and path[-1].tolist() == [15, 5]
+    steps = np.abs(np.diff(path, axis=0))
+    assert steps.max() == 1 and (steps.sum(axis=1) > 0).all()
+    assert region[path[:, 1], path[:, 0]].all()
+    # via cell (10, 15): octile distance 5 sqrt2 + 5 each way
+    assert _path_cost(path, np.ones((20, 20))) == pytest.approx(10 * math.sqrt(2) + 10, abs=1e-9)
+
+
+def test_astar_detours_around_expensive_cells():
+    region = np.ones((5, 21), dtype=bool)
+    cost = np.ones((5, 21))
+    cost[2, 5:16] = 3.0  # the straight row y = 2 is expensive in its middle
+    path = astar_grid(region, cost, (0, 2), (20, 2))
+    assert (cost[path[:, 1], path[:, 0]] == 1.0).all()
+    assert _path_cost(path, cost) == pytest.approx(18 + 2 * math.sqrt(2), abs=1e-9)
+
+
+def test_astar_unreachable_goal_and_bad_input():
+    region = np.ones((10, 10), dtype=bool)
+    region[:, 4] = False
+    assert astar_grid(region, np.ones((10, 10)), (1, 1), (8, 8)).shape == (0, 2)
+    with pytest.raises(SimInputError, match="outside the 10 x 10 grid"):
+        astar_grid(region, np.ones((10, 10)), (1, 1), (10, 3))
+    with pytest.raises(SimInputError, match="same 2-D shape"):
+        astar_grid(region, np.ones((10, 9)), (1, 1), (2, 2))
+
+
+def test_astar_compiles_one_specialisation_whatever_the_argument_types():
+    from sim.astar import _astar_grid
+
+    region = np.ones((30, 40), dtype=bool)
+    astar_grid(region, np.ones((30, 40)), (0, 0), (39, 29))
+    # int32 cells, float32 and non-contiguous arrays reach the kernel as the same types
+    wide = np.ones((30, 80), dtype=np.float32)
+    path = astar_grid(region.astype(np.uint8)[:, :], wide[:, ::2], np.array([3, 4], np.int32), np.array([30, 20], np.int32))
+    assert len(path) == 28  # the start and max(dx, dy) = 27 steps
+    assert len(_astar_grid.signatures) == 1
+    stats = _astar_grid.stats
+    # compiled, or loaded from the cache, exactly once in this process
+    assert sum(stats.cache_hits.values()) + sum(stats.cache_misses.values()) == 1
+
+
+_CACHE_PROBE = """
+import json
+import numpy as np
+from sim.astar import _astar_grid, astar_grid
+astar_grid(np.ones((20, 20), bool), np.ones((20, 20)), (0, 0), (19, 19))
+s = _astar_grid.stats
+print(json.dumps({"hits": sum(s.cache_hits.values()), "misses": sum(s.cache_misses.values()),
+                  "path": s.cache_path}))
+"""
+
+
+@pytest.mark.slow
+def test_astar_cache_is_written_next_to_the_source_of_a_fresh_clone(tmp_path):
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    import sim
+
+    clone = tmp_path / "sim"
+    clone.mkdir()
+    for name in ("__init__.py", "errors.py", "astar.py"):
+        shutil.copy(Path(sim.__file__).parent / name, clone / name)  # new mtimes, as a clone has
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(tmp_path)
+    runs = []
+    for _ in range(2):
+        out = subprocess.run([sys.executable, "-c", _CACHE_PROBE], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, check=True)
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert [(r["hits"], r["misses"]) for r in runs] == [(0, 1), (1, 0)]
+    assert Path(runs[0]["path"]) == clone / "__pycache__"
+    assert list((clone / "__pycache__").glob("astar._astar_grid-*.nbc"))
