@@ -88,9 +88,9 @@ def summary_figure(path: Path, data, metrics: dict, *, resolution_m: float = 0.0
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from scipy import ndimage
-    from sim.worlds import rasterize
+    from cslam.runner import truth_raster
 
-    truth, origin = rasterize(data.world_spec, resolution_m)
+    truth, origin = truth_raster(data.world_spec, resolution_m, pad_m=0.3)
     ext = [origin[0], origin[0] + truth.shape[1] * resolution_m, origin[1], origin[1] + truth.shape[0] * resolution_m]
     panels = 1 + len(data.agents) + 2
     cols = min(panels, 3)
@@ -168,9 +168,10 @@ def mapping_gif(path: Path, data, *, resolution_m: float = 0.05) -> Path | None:
     if not data.frames:
         return None
     import imageio.v2 as imageio
-    from sim.worlds import rasterize
 
-    truth, origin = rasterize(data.world_spec, resolution_m)
+    from cslam.runner import truth_raster
+
+    truth, origin = truth_raster(data.world_spec, resolution_m, pad_m=0.3)
     images = []
     for _t, maps, merged in data.frames:
         tiles = []

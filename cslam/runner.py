@@ -151,7 +151,7 @@ def scan_spec_for(env) -> "object":
     from cslam.scan import ScanSpec
 
     prof = env.sensor_profile
-    desc = env.robot_description
+    desc = env.robot_desc
     x, y, _z, yaw = desc.laser_offset
     return ScanSpec(np.asarray(env.scan_angles_rad), prof.min_range_m, prof.max_range_m, (x, y, yaw))
 
@@ -190,7 +190,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
                        link=_link_config(cfg.link)),
         seed=cfg.seed,
     )
-    desc = env.robot_description
+    desc = env.robot_desc
     followers = {
         a: PurePursuit(np.asarray(env.routes[a]), v_max=desc.v_max_mps, w_max=desc.w_max_radps) for a in agents
     }
@@ -206,13 +206,19 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=max_steps, unit="step", desc="cslam run", dynamic_ncols=True, leave=False)
+        bar = tqdm(total=max_steps, unit="step", desc="cslam run", dynamic_ncols=True, leave=False, mininterval=0.5)
     t = 0.0
     wall0 = time.perf_counter()
     steps = 0
     try:
         for steps in range(1, max_steps + 1):
-            actions = {a: np.asarray(followers[a].action(infos[a]["pose"]), dtype=np.float32) for a in env.agents}
+            # The followers stand in for human operators: they see the true poses.
+            poses = {a: np.asarray(infos[a]["pose"]) for a in env.agents}
+            actions = {
+                a: np.asarray(followers[a].action(poses[a], others_xy=np.array(
+                    [poses[b][:2] for b in env.agents if b != a]).reshape(-1, 2)), dtype=np.float32)
+                for a in env.agents
+            }
             obs, _rew, term, trunc, infos = env.step(actions)
             for a in obs:
                 t = float(infos[a]["t"])
@@ -250,17 +256,25 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
     )
 
 
+def truth_raster(spec, resolution_m: float, pad_m: float = 1.0):
+    """The world's wall raster with a margin, so map cells just outside the walls are measured too."""
+    from sim.worlds import rasterize
+
+    xmin, ymin, xmax, ymax = spec.bounds
+    origin = (xmin - pad_m, ymin - pad_m)
+    shape = (int(np.ceil((ymax - ymin + 2 * pad_m) / resolution_m)), int(np.ceil((xmax - xmin + 2 * pad_m) / resolution_m)))
+    return rasterize(spec, resolution_m, origin_xy=origin, shape=shape)
+
+
 def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
     """Metrics of a run against ground truth, laid out as metrics.json.
 
     Each robot's map frame is its odometry frame, whose world pose is the robot's
     true start pose; the merged map is in the reference robot's frame.
     """
-    from sim.worlds import rasterize
-
     from cslam import metrics as M
 
-    truth_occ, truth_origin = rasterize(data.world_spec, resolution_m)
+    truth_occ, truth_origin = truth_raster(data.world_spec, resolution_m)
     robots: dict[str, dict] = {}
     for a in data.agents:
         res = data.result.robots.get(a)

@@ -58,15 +58,19 @@ class LocalSlamWorker:
     """The RBPF of one robot, run in the caller's process."""
 
     def __init__(self, spec: ScanSpec, config, seed: int) -> None:
-        from cslam.rbpf import Rbpf
-
-        self._rbpf = Rbpf(spec, config, np.random.default_rng(seed))
+        self._spec, self._config, self._seed = spec, config, seed
+        self._rbpf = None  # made at the first reading, so the map frame is the odometry frame
         self._t: list[float] = []
         self._odom: list[np.ndarray] = []
         self._processed: list[int] = []
         self._cpu_s = 0.0
 
     def submit(self, odom: np.ndarray, ranges_m: np.ndarray, t: float) -> None:
+        if self._rbpf is None:
+            from cslam.rbpf import Rbpf
+
+            self._rbpf = Rbpf(self._spec, self._config, np.random.default_rng(self._seed),
+                              initial_pose=np.asarray(odom, dtype=np.float64))
         t0 = time.process_time()
         processed = self._rbpf.update(np.asarray(odom, dtype=np.float64), ranges_m, float(t))
         self._cpu_s += time.process_time() - t0
@@ -76,7 +80,7 @@ class LocalSlamWorker:
         self._odom.append(np.asarray(odom, dtype=np.float64))
 
     def _pose_std(self) -> float:
-        cov = np.asarray(self._rbpf.uncertainty())
+        cov = np.asarray(self._rbpf.uncertainty)
         return float(np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))
 
     def snapshot(self) -> Snapshot:
@@ -90,16 +94,11 @@ class LocalSlamWorker:
         odom = np.array(self._odom).reshape(-1, 3)
         t = np.array(self._t)
         idx = np.array(self._processed, dtype=np.int64)
-        _, traj = self._rbpf.best_trajectory()
-        traj = np.asarray(traj).reshape(-1, 3)
-        if len(idx) and len(traj) == len(idx):
-            poses = poses_at_readings(odom, idx, traj)
-        elif len(idx):
-            # The filter's trajectory has one pose per processed reading; anything
-            # else is a contract violation worth a loud error.
-            raise RuntimeError(f"RBPF trajectory has {len(traj)} poses for {len(idx)} processed readings")
-        else:
-            poses = odom - odom[:1] if len(odom) else odom
+        if self._rbpf is None or not len(idx):
+            raise RuntimeError("SLAM worker finished before any reading was processed")
+        # The best particle's own path (its ancestry), not the online estimates.
+        readings, _, traj = self._rbpf.trajectory_of(self._rbpf.best_particle)
+        poses = poses_at_readings(odom, readings, traj)
         return SlamResult(
             self._rbpf.best_map(), t, poses, odom, idx, len(t), len(idx), self._cpu_s, self._pose_std()
         )
