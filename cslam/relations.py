@@ -71,6 +71,8 @@ def load_relations(path: str | Path) -> Relations:
         row = []
         for k, x in enumerate(tok):
             try:
+                if not x.isascii() or "_" in x:  # Python's float takes `1_0` and Unicode digits
+                    raise ValueError(x)
                 row.append(float(x))
             except ValueError:
                 raise InputError(f"{path}:{lineno}: field {k + 1} ({x[:20]!r}) is not a number") from None
@@ -86,7 +88,9 @@ def load_relations(path: str | Path) -> Relations:
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    w = (a + np.pi) % (2.0 * np.pi) - np.pi
+    # the modulo can round up to exactly 2*pi, giving +pi; keep [-pi, pi)
+    return np.where(w >= np.pi, w - 2.0 * np.pi, w)
 
 
 def relative_pose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -136,7 +140,7 @@ def relation_error(
         n_relations (used), n_missing, n_nearest.
 
     Raises:
-        ValueError: bad shapes or unsorted timestamps.
+        ValueError: bad shapes, non-finite values or unsorted timestamps.
         InputError: no relation falls on the trajectory.
     """
     if not isinstance(relations, Relations):
@@ -145,6 +149,8 @@ def relation_error(
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape != (t_traj.size, 3) or t_traj.size == 0:
         raise ValueError(f"relation_error: need t (N,) and poses (N,3), N > 0; got {t_traj.shape}, {poses.shape}")
+    if not (np.all(np.isfinite(t_traj)) and np.all(np.isfinite(poses))):
+        raise ValueError("relation_error: trajectory timestamps and poses must be finite")
     if np.any(np.diff(t_traj) <= 0):
         raise ValueError("relation_error: trajectory timestamps must increase")
     i1, exact1, ok1 = _lookup(t_traj, relations.t1, time_tol_s, max_gap_s)

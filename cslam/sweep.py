@@ -9,7 +9,18 @@ identical for identical seeds on every backend except the timing columns
 
 Backends: a local process pool (concurrent.futures) by default, or Ray
 (`backend="ray"`, optional dependency) on a local instance or a cluster
-address. No scheduler of our own: both just map `run_one` over the grid.
+address. No scheduler of our own: both just map a runner over the grid. The
+runner is `run_one` (a real `cslam run` per grid point) unless another
+picklable top-level function is given; `synthetic_run` simulates nothing and
+gives deterministic rows, to test the sweep machinery or a cluster's set-up.
+
+A worker process that dies (killed, out of memory) loses only its run: the
+rows already finished stay in `results.csv`, `run_sweep` raises
+`SweepWorkersDied` naming how many runs were lost, and re-running resumes
+with them. A run that fails with an exception is a row with status "failed"
+and is not re-run on resume. `sweep_run.json` records the `run` options and
+the runner a results file was made with; resuming with different ones is
+refused, so one file never mixes two set-ups.
 
 Config YAML (unknown keys are rejected):
 
@@ -28,8 +39,11 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
 import os
 import time
+import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -48,6 +62,25 @@ COLUMNS = KEY_COLUMNS + [
 ] + TIMING_COLUMNS
 
 _TOP_KEYS = {"name", "worlds", "robots", "particles", "ann", "trials", "seeds", "run"}
+
+Runner = Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]
+
+
+class SweepWorkersDied(RuntimeError):
+    """Worker processes died during a sweep; their runs are not in results.csv.
+
+    Attributes:
+        lost: the grid points whose runs were lost (re-run the sweep to resume).
+        saved: rows in results.csv when the sweep stopped.
+    """
+
+    def __init__(self, lost: list[dict[str, Any]], saved: int, cause: str) -> None:
+        self.lost = lost
+        self.saved = saved
+        super().__init__(
+            f"{len(lost)} run(s) lost because a worker process died ({cause}); "
+            f"{saved} row(s) are saved in results.csv; re-run the same sweep to resume"
+        )
 
 
 @dataclass
@@ -81,6 +114,10 @@ def load_sweep_config(path: str | Path) -> SweepConfig:
         raise InputError(f"{path}: no such sweep config") from None
     except yaml.YAMLError as exc:
         raise InputError(f"{path}: not valid YAML: {exc}".splitlines()[0]) from None
+    except RecursionError:  # PyYAML recurses per nesting level (found by cslam.fuzz)
+        raise InputError(f"{path}: not valid YAML: nested too deeply") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text (UTF-8) file") from None
     if not isinstance(data, dict):
         raise InputError(f"{path}: a sweep config is a mapping of keys to values")
     unknown = set(data) - _TOP_KEYS
@@ -90,24 +127,38 @@ def load_sweep_config(path: str | Path) -> SweepConfig:
     def as_list(key: str, kind, default):
         v = data.get(key, default)
         v = v if isinstance(v, list) else [v]
-        try:
-            out = [kind(x) for x in v]
-        except (TypeError, ValueError):
-            raise InputError(f"{path}: {key}: expected a list of {kind.__name__}, got {v!r}") from None
+        # YAML gives typed scalars: 3.5 or true is not a particle count, and a
+        # world name must be text; converting would hide a typo
+        if kind is int:
+            ok = all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+        elif kind is str:
+            ok = all(isinstance(x, str) for x in v)
+        else:
+            ok = all(isinstance(x, (str, bool)) for x in v)
+        if not ok:
+            raise InputError(f"{path}: {key}: expected a list of {kind.__name__}, got {v!r}")
+        out = [kind(x) for x in v]
         if not out:
             raise InputError(f"{path}: {key}: must not be empty")
+        if len(set(out)) != len(out):
+            raise InputError(f"{path}: {key}: has repeated values {v!r}")
         return out
 
-    cfg = SweepConfig(name=str(data.get("name", path.stem)))
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name.strip():
+        raise InputError(f"{path}: name: expected a non-empty string, got {name!r}")
+    cfg = SweepConfig(name=name)
     cfg.worlds = as_list("worlds", str, cfg.worlds)
     cfg.robots = as_list("robots", int, cfg.robots)
     cfg.particles = as_list("particles", int, cfg.particles)
     cfg.ann = [_ann_name(a) for a in as_list("ann", _ann_token, cfg.ann)]
+    if len(set(cfg.ann)) != len(cfg.ann):
+        raise InputError(f"{path}: ann: names the same model twice {data.get('ann')!r} (on = default, off = none)")
     if "seeds" in data and "trials" in data:
         raise InputError(f"{path}: give either seeds or trials, not both")
     if "trials" in data:
         n = data["trials"]
-        if not isinstance(n, int) or n < 1:
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise InputError(f"{path}: trials: must be an integer >= 1, got {n!r}")
         cfg.seeds = list(range(n))
     else:
@@ -161,6 +212,49 @@ def run_one(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any
         row["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
     row["wall_s"] = round(time.perf_counter() - t0, 3)
     return row
+
+
+SYNTHETIC_DELAY_ENV = "CSLAM_SWEEP_SYNTHETIC_DELAY_S"
+
+
+def synthetic_run(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any]:
+    """A stand-in runner that simulates nothing: figures drawn from the job's key.
+
+    The same job gives the same row in any process or backend (seeded from a
+    CRC of the key, not Python's salted `hash`). It sleeps for the seconds in
+    the environment variable CSLAM_SWEEP_SYNTHETIC_DELAY_S (default 0), so a
+    test can kill a sweep between rows.
+
+    Args:
+        job: one grid point (KEY_COLUMNS).
+        run_overrides: ignored (kept for the runner signature).
+
+    Returns:
+        A results row with status "ok".
+    """
+    t0 = time.perf_counter()
+    delay = float(os.environ.get(SYNTHETIC_DELAY_ENV, "0") or 0)
+    if delay > 0:
+        time.sleep(delay)
+    key = [zlib.crc32(str(job["world"]).encode()), int(job["robots"]), int(job["particles"]),
+           zlib.crc32(str(job["ann"]).encode()), int(job["seed"])]
+    rng = np.random.default_rng([abs(k) for k in key])
+    err = rng.uniform(0.02, 0.2, size=4)
+    row: dict[str, Any] = {k: job[k] for k in KEY_COLUMNS}
+    row.update({
+        "status": "ok", "error": "", "sim_time_s": round(float(rng.uniform(10, 100)), 3),
+        "map_err_mean_m": round(float(err[0]), 6), "map_err_p95_m": round(float(err[0] + err[1]), 6),
+        "ate_rmse_m": round(float(err[2]), 6), "loops_closed": int(rng.integers(0, int(job["robots"]) + 1)),
+        "n_robots_evaluated": int(job["robots"]), "merged_accepted": int(rng.integers(0, 3)),
+        "merged_map_err_mean_m": round(float(err[3]), 6), "merged_map_err_p95_m": round(float(2 * err[3]), 6),
+        "merged_trans_err_m": round(float(rng.uniform(0, 0.1)), 6), "merged_rot_err_deg": round(float(rng.uniform(0, 2)), 6),
+        "merged_completeness_mean_m": round(float(rng.uniform(0, 0.1)), 6),
+    })
+    row["wall_s"] = round(time.perf_counter() - t0, 3)
+    return row
+
+
+RUNNERS: dict[str, Runner] = {"cslam": run_one, "synthetic": synthetic_run}
 
 
 def _row_from_metrics(m: dict) -> dict[str, Any]:
@@ -217,15 +311,31 @@ def _fmt(v: Any) -> Any:
 
 
 def run_sweep(cfg: SweepConfig, out: Path, *, backend: str = "local", workers: int | None = None,
-              address: str | None = None, progress: bool = True, limit: int | None = None) -> list[dict]:
+              address: str | None = None, progress: bool = True, limit: int | None = None,
+              runner: Runner = run_one) -> list[dict]:
     """Run every grid point not yet in `out/results.csv`; returns all rows.
 
     Args:
+        cfg: the sweep.
+        out: output folder (results.csv, sweep_run.json).
+        backend: "local" (process pool; in-process when one worker) or "ray".
+        workers: parallel runs (default: CPU count, at most the number of jobs).
+        address: Ray cluster address (default: start a local instance).
+        progress: show a progress bar on stderr.
         limit: run at most this many new jobs (for tests and partial runs).
+        runner: picklable top-level function (job, run_overrides) -> row.
+
+    Returns:
+        Every row of results.csv (old and new).
+
+    Raises:
+        InputError: an unknown backend, ray missing, or results made with other run options.
+        SweepWorkersDied: worker processes died; finished rows are kept.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = out / "results.csv"
+    _check_setup(out, cfg, runner)
     _repair_tail(results)
     done = {_row_key(r) for r in read_results(results)}
     todo = [j for j in cfg.grid() if _row_key(j) not in done]
@@ -236,15 +346,47 @@ def run_sweep(cfg: SweepConfig, out: Path, *, backend: str = "local", workers: i
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="run", desc=f"sweep {cfg.name}", leave=False)
+    lost: list[dict[str, Any]] = []
     try:
-        for row in _execute(todo, cfg.run, backend=backend, workers=workers, address=address):
+        for row in _execute(todo, cfg.run, backend=backend, workers=workers, address=address,
+                            runner=runner, lost=lost):
             _append_row(results, row)
             if bar is not None:
                 bar.update(1)
     finally:
         if bar is not None:
             bar.close()
-    return read_results(results)
+    rows = read_results(results)
+    if lost:
+        raise SweepWorkersDied(lost, len(rows), lost[0].get("_cause", "unknown"))
+    return rows
+
+
+def _runner_name(runner: Runner) -> str:
+    """A name stable across processes (a callable object is named by its class)."""
+    qual = getattr(runner, "__qualname__", None) or type(runner).__qualname__
+    module = getattr(runner, "__module__", None) or type(runner).__module__
+    return f"{module}.{qual}"
+
+
+def _check_setup(out: Path, cfg: SweepConfig, runner: Runner) -> None:
+    """Record the run options and runner of out/results.csv; refuse to mix two set-ups."""
+    setup = {"run": cfg.run, "runner": _runner_name(runner)}
+    path = out / "sweep_run.json"
+    encoded = json.loads(json.dumps(setup, sort_keys=True, default=str))
+    if path.exists() and (out / "results.csv").exists():
+        try:
+            previous = json.loads(path.read_text())
+        except (OSError, ValueError):
+            previous = None  # unreadable: the rows decide; rewrite it below
+        if previous is not None and previous != encoded:
+            raise InputError(
+                f"{out}/results.csv was made with other run options or runner ({previous}); "
+                f"this sweep has {encoded}: use another --out, or delete the results to start again"
+            )
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(encoded, sort_keys=True, indent=2) + "\n")
+    os.replace(tmp, path)
 
 
 def _repair_tail(path: Path) -> None:
@@ -256,25 +398,37 @@ def _repair_tail(path: Path) -> None:
         cut = data.rfind(b"\n")
         with open(path, "wb") as f:
             f.write(data[: cut + 1] if cut >= 0 else b"")
+            f.flush()
+            os.fsync(f.fileno())
 
 
-def _execute(todo, overrides, *, backend, workers, address):
+def _execute(todo: list[dict], overrides: dict, *, backend: str, workers: int | None, address: str | None,
+             runner: Runner, lost: list[dict]) -> Iterator[dict]:
+    """Yield one row per finished job; jobs lost to a dead worker go to `lost`."""
+    if backend not in ("local", "ray"):
+        raise InputError(f"--backend: unknown {backend!r} (local or ray)")
     if not todo:
         return
     if backend == "local":
         from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures.process import BrokenProcessPool
         import multiprocessing as mp
 
         n = workers or max(1, min(len(todo), os.cpu_count() or 1))
         if n == 1:
             for job in todo:
-                yield run_one(job, overrides)
+                yield runner(job, overrides)
             return
         with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(run_one, job, overrides) for job in todo]
+            futures = {pool.submit(runner, job, overrides): job for job in todo}
             for fut in as_completed(futures):
-                yield fut.result()
-    elif backend == "ray":
+                try:
+                    row = fut.result()
+                except BrokenProcessPool as exc:
+                    lost.append({**futures[fut], "_cause": f"{type(exc).__name__}: {exc}"})
+                    continue
+                yield row
+    else:
         try:
             import ray
         except ImportError:
@@ -284,13 +438,17 @@ def _execute(todo, overrides, *, backend, workers, address):
                 ray.init(address=address, log_to_driver=False)
             else:
                 ray.init(num_cpus=workers or os.cpu_count(), log_to_driver=False, include_dashboard=False)
-        remote = ray.remote(num_cpus=1)(run_one)
-        pending = [remote.remote(job, overrides) for job in todo]
+        remote = ray.remote(num_cpus=1)(runner)
+        pending = {remote.remote(job, overrides): job for job in todo}
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(ready[0])
-    else:
-        raise InputError(f"--backend: unknown {backend!r} (local or ray)")
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(ready[0])
+            try:
+                row = ray.get(ready[0])
+            except ray.exceptions.RayError as exc:  # worker died after Ray's own retries
+                lost.append({**job, "_cause": f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"})
+                continue
+            yield row
 
 
 def summarize(rows: list[dict], out: Path) -> dict:

@@ -47,22 +47,42 @@ class _BadLine(Exception):
     """A malformed line; the message says what is wrong."""
 
 
+def _plain(tok: str) -> bool:
+    """False for what C's strtod would misread but Python accepts: digit
+    separators (`1_5`) and non-ASCII digits (a corrupted byte must not become
+    a different number)."""
+    return tok.isascii() and "_" not in tok
+
+
 def _floats(tokens: list[str], first_field: int) -> np.ndarray:
     """Convert tokens to float64, naming the first non-numeric field on failure."""
     try:
-        return np.array(tokens, dtype=np.float64)
+        values = np.array(tokens, dtype=np.float64)
+        joined = "".join(tokens)
+        if _plain(joined):
+            return values
     except ValueError:
-        for k, tok in enumerate(tokens):
-            try:
-                float(tok)
-            except ValueError:
-                raise _BadLine(f"field {first_field + k} ({tok[:20]!r}) is not a number") from None
-        raise
+        pass
+    for k, tok in enumerate(tokens):
+        try:
+            float(tok)
+            if not _plain(tok):
+                raise ValueError(tok)
+        except ValueError:
+            raise _BadLine(f"field {first_field + k} ({tok[:20]!r}) is not a number") from None
+    # numpy refused what Python's float takes (their grammars differ at the edges)
+    return np.array([float(tok) for tok in tokens], dtype=np.float64)
+
+
+def _int(tok: str) -> int:
+    if not _plain(tok):
+        raise ValueError(tok)
+    return int(tok)
 
 
 def _int_field(tok: str, k: int, what: str) -> int:
     try:
-        value = int(tok)
+        value = _int(tok)
     except ValueError:
         raise _BadLine(f"field {k} ({what}) is not an integer: {tok[:20]!r}") from None
     if value <= 0:
@@ -103,7 +123,7 @@ def _parse_robotlaser(tok: list[str]) -> tuple[float, np.ndarray, np.ndarray, np
     if len(tok) < n + 10:
         raise _BadLine(f"ROBOTLASER1 with {n} ranges is truncated ({len(tok)} fields)")
     try:
-        m = int(tok[9 + n])
+        m = _int(tok[9 + n])
     except ValueError:
         raise _BadLine(f"field {9 + n} (num_remissions) is not an integer: {tok[9 + n][:20]!r}") from None
     if m < 0:
@@ -291,7 +311,8 @@ def read_carmen(
         raise InputError(f"{path}: no valid {laser} lines ({len(buckets[laser])} found, all malformed)")
 
     t = np.array([p[0] for _, p in readings_rows])
-    ranges = np.array([p[1] for _, p in readings_rows], dtype=np.float32)
+    with np.errstate(over="ignore"):  # a range beyond float32 (> 3.4e38) becomes inf: a no-return
+        ranges = np.array([p[1] for _, p in readings_rows], dtype=np.float32)
     laser_poses = np.array([p[2] for _, p in readings_rows])
     robot_poses = np.array([p[3] for _, p in readings_rows])
     robot_poses[:, 2] = wrap_angle(robot_poses[:, 2])

@@ -82,7 +82,10 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles to [-pi, pi); angles already inside keep their exact value."""
     a = np.asarray(a, dtype=np.float64)
     inside = (a >= -np.pi) & (a < np.pi)
-    return np.where(inside, a, (a + np.pi) % (2.0 * np.pi) - np.pi)
+    wrapped = (a + np.pi) % (2.0 * np.pi) - np.pi
+    # the modulo can round up to exactly 2*pi (e.g. a just below -pi), giving +pi
+    wrapped = np.where(wrapped >= np.pi, wrapped - 2.0 * np.pi, wrapped)
+    return np.where(inside, a, wrapped)
 
 
 def detect_format(path: Path) -> str:

@@ -67,6 +67,8 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             raise InputError(f"{path}:{lineno}: TUM line expects 8 fields (t x y z qx qy qz qw), got {len(tok)}")
         try:
             row = [float(x) for x in tok]
+            if not line.isascii() or "_" in line:  # what strtod-based tools would misread
+                raise ValueError(line)
         except ValueError:
             bad = next(k for k, x in enumerate(tok) if not _is_float(x))
             raise InputError(f"{path}:{lineno}: field {bad + 1} ({tok[bad][:20]!r}) is not a number") from None
@@ -84,11 +86,14 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     q = a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True)
     qx, qy, qz, qw = q.T
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    yaw = (yaw + np.pi) % (2.0 * np.pi) - np.pi
+    yaw = np.where(yaw >= np.pi, yaw - 2.0 * np.pi, yaw)  # arctan2 gives (-pi, pi]; keep [-pi, pi)
     return a[:, 0].copy(), np.column_stack([a[:, 1], a[:, 2], yaw])
 
 
 def _is_float(tok: str) -> bool:
+    """A plain number: ASCII, no `_` digit separators (Python's float takes both)."""
+    if not tok.isascii() or "_" in tok:
+        return False
     try:
         float(tok)
     except ValueError:
