@@ -30,7 +30,9 @@ from cslam.maps import OccupancyMap
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+    w = (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+    # Rounding can give +pi for inputs just below -pi; keep the interval half-open.
+    return np.where(w >= np.pi, w - 2.0 * np.pi, w)
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:

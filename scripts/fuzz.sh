@@ -6,7 +6,9 @@
 # and exits non-zero when any target found something.
 set -uo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/setup.sh >/dev/null
 . .venv/bin/activate
+case " $* " in *" atheris "*) python -m pip install -q -e ".[fuzz]" ;; esac
 per_target_s=${1:-60}
 shift || true
 out=${FUZZ_OUT:-runs/fuzz}

@@ -173,8 +173,10 @@ def read_pgm(path: Path) -> np.ndarray:
             raise SimInputError(f"{path}: truncated PGM: {width}x{height} needs {n} values, the file has {len(tokens)}")
         try:
             px = np.array([int(t) for t in tokens[:n]], dtype=np.int64)
-        except ValueError:
-            raise SimInputError(f"{path}: P2 PGM has a non-integer pixel value") from None
+        except (ValueError, OverflowError):
+            raise SimInputError(f"{path}: P2 PGM has a pixel value that is not an integer in 0..maxval") from None
+    if px.min(initial=0) < 0:
+        raise SimInputError(f"{path}: PGM pixel value {int(px.min())} is negative")
     if px.max(initial=0) > maxval:
         raise SimInputError(f"{path}: PGM pixel value {int(px.max())} exceeds maxval {maxval}")
     return np.round(px.reshape(height, width) * (255.0 / maxval)).astype(np.uint8)

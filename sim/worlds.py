@@ -167,6 +167,8 @@ def _read_yaml(path: Path) -> dict:
         raise SimInputError(f"{path}: not valid YAML: {exc}".replace("\n", " ")) from None
     except UnicodeDecodeError:
         raise SimInputError(f"{path}: not a text YAML file") from None
+    except RecursionError:
+        raise SimInputError(f"{path}: not valid YAML: nested too deeply") from None
     if not isinstance(data, dict):
         raise SimInputError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data

@@ -252,7 +252,7 @@ def test_se2_group_identities(a, b, c) -> None:
 def test_wrap_angle_range_and_equivalence(a: float) -> None:
     w = float(wrap_angle(a))
     # closed at +pi: metrics.wrap_angle returns +pi for a just below -pi (reported to the lead)
-    assert -PI <= w <= PI
+    assert -PI <= w < PI
     assert abs(np.sin(w) - np.sin(a)) < 1e-9 and abs(np.cos(w) - np.cos(a)) < 1e-9
     if -PI <= a < PI:
         assert _angdiff(w, a) < 1e-12
