@@ -1,0 +1,529 @@
+"""The map-merging benchmark: generated pairs of robot-like partial maps with a
+known relative transform, and the runner that scores merge methods on them.
+
+Floor plans are our own (rooms by recursive splitting, doors, a corridor,
+clutter, now and then a slanted wall), drawn with cv2 in each robot's frame so
+a rotated map is drawn, not resampled. Each map is built by casting rays from
+viewpoints scattered over a disk of the plan, with range noise, dropped
+returns, spurious hits and a slowly drifting pose (slight distortion); free
+space is carved by the rays, so beyond the walls stays unknown, as in a robot's
+map. Map B's frame is rotated by a heading drawn from [0, 360) degrees.
+`plan_source="worlds"` uses `sim.worlds` ground-truth rasters instead (imported
+lazily; the synthetic plans stay the default so `cslam` needs no `sim`).
+
+Success: rotation error <= 1 deg and translation error <= 0.05 m, the
+translation error taken at the centroid of B's known cells (the frame origin
+can lie far from the data, where a tiny rotation error looks like a big shift).
+False merge: accepted with error > 5 deg or > 0.25 m, or accepted on a pair
+that does not overlap.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Sequence
+
+import cv2
+import numba
+import numpy as np
+
+from cslam.maps import OccupancyMap
+from cslam.merge import transform as tf
+from cslam.merge.verify import Verifier
+
+SUCCESS_ROT_RAD = np.deg2rad(1.0)
+SUCCESS_TRANS_M = 0.05
+FALSE_ROT_RAD = np.deg2rad(5.0)
+FALSE_TRANS_M = 0.25
+OVERLAP_BINS = ((0.0, 0.0), (0.1, 0.3), (0.3, 0.5), (0.5, 0.8))
+L_HIT, L_MISS, L_MAX = 0.9, -0.4, 6.0
+
+
+@dataclass
+class FloorPlan:
+    """Walls as segments (x0, y0, x1, y1, thickness) and clutter as polygons, metres."""
+
+    size_m: tuple[float, float]
+    walls: list[tuple[float, float, float, float, float]] = field(default_factory=list)
+    blocks: list[np.ndarray] = field(default_factory=list)
+
+
+@dataclass
+class MapPair:
+    """Two partial maps and the true transform taking B's frame into A's."""
+
+    pair_id: int
+    map_a: OccupancyMap
+    map_b: OccupancyMap
+    true_b_to_a: np.ndarray
+    overlap: float  # known cells in both / known cells of the smaller map
+    kind: str  # "overlap", "disjoint" (same plan, apart) or "different" (two plans)
+
+
+def make_floor_plan(rng: np.random.Generator, size_m: tuple[float, float] = (24.0, 18.0)) -> FloorPlan:
+    """Rooms by recursive splitting with doors, an optional slanted wall, clutter."""
+    w, h = size_m
+    plan = FloorPlan(size_m=size_m)
+    t = 0.12
+    for seg in ((0, 0, w, 0), (w, 0, w, h), (w, h, 0, h), (0, h, 0, 0)):
+        plan.walls.append((*seg, t))
+    rooms: list[tuple[float, float, float, float]] = []
+
+    def split(x0: float, y0: float, x1: float, y1: float, depth: int) -> None:
+        sx, sy = x1 - x0, y1 - y0
+        if depth > 4 or max(sx, sy) < rng.uniform(4.0, 7.0):
+            rooms.append((x0, y0, x1, y1))
+            return
+        vertical = sx > sy if abs(sx - sy) > 1.0 else bool(rng.random() < 0.5)
+        lo, hi = (x0, x1) if vertical else (y0, y1)
+        cut = rng.uniform(lo + 0.35 * (hi - lo), hi - 0.35 * (hi - lo))
+        a, b = (y0, y1) if vertical else (x0, x1)
+        # one or two doors, 0.9-1.4 m wide
+        doors = sorted(rng.uniform(a + 0.5, max(a + 0.5, b - 1.9), size=int(rng.integers(1, 3))))
+        pos = a
+        for d in doors:
+            dw = rng.uniform(0.9, 1.4)
+            if d > pos + 0.2:
+                plan.walls.append((cut, pos, cut, d, t) if vertical else (pos, cut, d, cut, t))
+            pos = max(pos, d + dw)
+        if pos < b - 0.1:
+            plan.walls.append((cut, pos, cut, b, t) if vertical else (pos, cut, b, cut, t))
+        if vertical:
+            split(x0, y0, cut, y1, depth + 1)
+            split(cut, y0, x1, y1, depth + 1)
+        else:
+            split(x0, y0, x1, cut, depth + 1)
+            split(x0, cut, x1, y1, depth + 1)
+
+    split(0.0, 0.0, w, h, 0)
+    for x0, y0, x1, y1 in rooms:
+        for _ in range(int(rng.integers(0, 4))):
+            bw, bh = rng.uniform(0.3, 1.2, size=2)
+            cx = rng.uniform(x0 + 0.3 + bw / 2, max(x0 + 0.31 + bw / 2, x1 - 0.3 - bw / 2))
+            cy = rng.uniform(y0 + 0.3 + bh / 2, max(y0 + 0.31 + bh / 2, y1 - 0.3 - bh / 2))
+            yaw = rng.uniform(0, np.pi) if rng.random() < 0.4 else 0.0
+            corners = np.array([[-bw, -bh], [bw, -bh], [bw, bh], [-bw, bh]]) / 2
+            plan.blocks.append(corners @ tf.rot(yaw).T + [cx, cy])
+        if rng.random() < 0.25:  # a slanted partition breaks the 90-degree symmetry
+            ax, ay = rng.uniform(x0 + 0.5, x1 - 0.5), rng.uniform(y0 + 0.5, y1 - 0.5)
+            ang = rng.uniform(0, np.pi)
+            ln = rng.uniform(1.0, 2.5)
+            plan.walls.append((ax, ay, ax + ln * np.cos(ang), ay + ln * np.sin(ang), t))
+    return plan
+
+
+def draw_plan(plan: FloorPlan, world_to_frame: np.ndarray, origin_xy: np.ndarray, shape: tuple[int, int], res: float) -> np.ndarray:
+    """Occupancy raster (bool [ny, nx]) of `plan` seen in a frame.
+
+    Args:
+        world_to_frame: transform (3,) taking plan coordinates into the frame.
+        origin_xy: frame position of the raster's lower-left corner.
+    """
+    img = np.zeros(shape, np.uint8)
+    shift = 4  # sub-pixel vertex precision for cv2.fillPoly
+
+    def px(pts: np.ndarray) -> np.ndarray:
+        # cv2 pixel centres are at integers: idx = (x - origin) / res - 0.5
+        q = (tf.apply(world_to_frame, pts) - origin_xy) / res - 0.5
+        return np.round(q * (1 << shift)).astype(np.int32)
+
+    for x0, y0, x1, y1, th in plan.walls:
+        d = np.array([x1 - x0, y1 - y0])
+        n = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9) * th / 2
+        e = d / max(np.linalg.norm(d), 1e-9) * th / 2
+        quad = np.array([[x0, y0] - n - e, [x1, y1] - n + e, [x1, y1] + n + e, [x0, y0] + n - e])
+        cv2.fillPoly(img, [px(quad)], 1, lineType=cv2.LINE_8, shift=shift)
+    for poly in plan.blocks:
+        cv2.fillPoly(img, [px(poly)], 1, lineType=cv2.LINE_8, shift=shift)
+    return img.astype(bool)
+
+
+@numba.njit(cache=True)
+def _cast(occ, ox, oy, res, x, y, yaws, max_range, step):  # pragma: no cover - compiled
+    """First-hit range per beam through the raster (max_range where nothing is hit)."""
+    ny, nx = occ.shape
+    out = np.full(yaws.size, max_range)
+    hit = np.zeros(yaws.size, np.bool_)
+    for b in range(yaws.size):
+        c, s = np.cos(yaws[b]), np.sin(yaws[b])
+        r = 0.0
+        while r < max_range:
+            ix = int(np.floor((x + r * c - ox) / res))
+            iy = int(np.floor((y + r * s - oy) / res))
+            if 0 <= ix < nx and 0 <= iy < ny and occ[iy, ix]:
+                out[b] = r
+                hit[b] = True
+                break
+            r += step
+    return out, hit
+
+
+@numba.njit(cache=True)
+def _integrate(log_odds, stamp, tag, ox, oy, res, x, y, yaws, ranges, hits, used, l_miss, l_hit, l_max):  # pragma: no cover
+    """Carve free cells along each used beam (once per cell per scan), mark its end cell."""
+    ny, nx = log_odds.shape
+    step = res * 0.5
+    for b in range(yaws.size):
+        if not used[b]:
+            continue
+        c, s = np.cos(yaws[b]), np.sin(yaws[b])
+        r = 0.0
+        while r < ranges[b] - res * 0.5:
+            ix = int(np.floor((x + r * c - ox) / res))
+            iy = int(np.floor((y + r * s - oy) / res))
+            if 0 <= ix < nx and 0 <= iy < ny and stamp[iy, ix] != tag:
+                stamp[iy, ix] = tag
+                log_odds[iy, ix] = max(-l_max, log_odds[iy, ix] + l_miss)
+            r += step
+    for b in range(yaws.size):
+        if used[b] and hits[b]:
+            ix = int(np.floor((x + ranges[b] * np.cos(yaws[b]) - ox) / res))
+            iy = int(np.floor((y + ranges[b] * np.sin(yaws[b]) - oy) / res))
+            if 0 <= ix < nx and 0 <= iy < ny:
+                log_odds[iy, ix] = min(l_max, log_odds[iy, ix] + l_hit - l_miss)
+
+
+def simulate_map(
+    occ: np.ndarray,
+    origin_xy: np.ndarray,
+    res: float,
+    viewpoints: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    max_range_m: float = 4.0,
+    n_beams: int = 360,
+    damage: bool = True,
+) -> OccupancyMap:
+    """Log-odds map built by casting rays through `occ` from `viewpoints` [K, 2]
+    (frame coordinates), then cropped to its known cells plus a margin."""
+    ny, nx = occ.shape
+    log_odds = np.zeros(occ.shape, np.float32)
+    stamp = np.full(occ.shape, -1, np.int32)
+    angles = np.linspace(0, 2 * np.pi, n_beams, endpoint=False)
+    ox, oy = float(origin_xy[0]), float(origin_xy[1])
+    drift = np.zeros(3)
+    for k, vp in enumerate(viewpoints):
+        if damage:  # a slowly drifting pose: the map bends slightly, as SLAM maps do
+            drift += rng.normal(0, [0.0015, 0.0015, np.deg2rad(0.02)])
+        true_pose = np.array([vp[0], vp[1], rng.uniform(0, 2 * np.pi)])
+        pose = true_pose + drift  # what the robot believes: it integrates there
+        r, has = _cast(occ, ox, oy, res, true_pose[0], true_pose[1], angles + true_pose[2], max_range_m, res * 0.5)
+        used = np.ones(n_beams, bool)
+        if damage:
+            r = r + rng.normal(0, 0.01 + 0.01 * r)
+            dropped = rng.random(n_beams) < 0.05
+            if rng.random() < 0.3:  # a dark or glass stretch: a run of beams returns nothing
+                a0 = int(rng.integers(n_beams))
+                dropped[(a0 + np.arange(int(rng.integers(10, 40)))) % n_beams] = True
+            used = ~dropped  # no return: nothing carved, nothing marked
+        _integrate(log_odds, stamp, k, ox, oy, res, pose[0], pose[1], angles + pose[2], r, has, used, L_MISS, L_HIT, L_MAX)
+    if damage:  # spurious returns: a few isolated occupied specks in free space
+        free_cells = np.flatnonzero(log_odds < 0)
+        if free_cells.size:
+            log_odds.flat[rng.choice(free_cells, size=max(1, free_cells.size // 2000))] = 2.0
+    iy, ix = np.nonzero(log_odds)
+    if iy.size == 0:
+        return OccupancyMap(np.zeros((1, 1), np.float32), res, tuple(origin_xy))
+    m = 5
+    y0, y1 = max(0, iy.min() - m), min(ny, iy.max() + m + 1)
+    x0, x1 = max(0, ix.min() - m), min(nx, ix.max() + m + 1)
+    return OccupancyMap(log_odds[y0:y1, x0:x1], res, (origin_xy[0] + x0 * res, origin_xy[1] + y0 * res))
+
+
+def _viewpoints(occ: np.ndarray, origin_xy: np.ndarray, res: float, centre: np.ndarray, radius: float, count: int, rng: np.random.Generator, inside: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """Free positions (at least 0.25 m from walls, `inside` the building) within
+    `radius` of `centre`, ordered around the centre like a tour, so pose drift
+    accumulates smoothly along it."""
+    clear = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * res > 0.25
+    iy, ix = np.nonzero(clear)
+    pts = (np.stack([ix, iy], axis=1) + 0.5) * res + origin_xy
+    pts = pts[(np.linalg.norm(pts - centre, axis=1) < radius)]
+    pts = pts[inside(pts)]
+    if len(pts) == 0:
+        return np.zeros((0, 2))
+    pts = pts[rng.choice(len(pts), size=min(count, len(pts)), replace=False)]
+    return pts[np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))]
+
+
+@dataclass
+class RasterPlan:
+    """A ground-truth raster (e.g. from `sim.worlds.rasterize`) used as a plan;
+    plan coordinates start at the raster's lower-left corner."""
+
+    occ: np.ndarray
+    res: float
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        return (self.occ.shape[1] * self.res, self.occ.shape[0] * self.res)
+
+
+def load_world_plan(name: str, res: float) -> RasterPlan:
+    """A `sim.worlds` world as a plan (imported here only: cslam runs without sim).
+
+    Raises:
+        ValueError: sim.worlds is not available.
+    """
+    try:
+        from sim import worlds  # noqa: PLC0415 - lazy by design
+    except ImportError as exc:
+        raise ValueError(f"plan_source='worlds' needs sim.worlds ({exc})") from None
+    occ, _origin = worlds.rasterize(worlds.load_world(name), res)
+    return RasterPlan(np.asarray(occ, bool), res)
+
+
+def _frame_raster(plan: FloorPlan | RasterPlan, world_to_frame: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
+    w, h = plan.size_m
+    if isinstance(plan, RasterPlan):
+        # resampled (nearest): the raster's own aliasing is part of the damage here
+        corners = tf.apply(world_to_frame, np.array([[0, 0], [w, 0], [w, h], [0, h]], float))
+        lo = np.floor(corners.min(axis=0) / res) * res - 1.0
+        hi = corners.max(axis=0) + 1.0
+        shape = (int(np.ceil((hi[1] - lo[1]) / res)), int(np.ceil((hi[0] - lo[0]) / res)))
+        # cv2 index coords: frame idx = (R (plan_res * (src + 0.5)) + t - lo) / res - 0.5
+        r = tf.rot(world_to_frame[2])
+        m = np.hstack([r * plan.res / res, ((r @ np.full(2, 0.5 * plan.res) + world_to_frame[:2] - lo) / res - 0.5)[:, None]])
+        out = cv2.warpAffine(plan.occ.astype(np.uint8), m, (shape[1], shape[0]), flags=cv2.INTER_NEAREST, borderValue=0)
+        return out.astype(bool), lo
+    corners = tf.apply(world_to_frame, np.array([[0, 0], [w, 0], [w, h], [0, h]], float))
+    lo = np.floor(corners.min(axis=0) / res) * res - 1.0
+    hi = corners.max(axis=0) + 1.0
+    shape = (int(np.ceil((hi[1] - lo[1]) / res)), int(np.ceil((hi[0] - lo[0]) / res)))
+    return draw_plan(plan, world_to_frame, lo, shape, res), lo
+
+
+def _robot_map(plan: FloorPlan, world_to_frame: np.ndarray, centre_w: np.ndarray, radius: float, res: float, rng: np.random.Generator, damage: bool) -> OccupancyMap:
+    occ, lo = _frame_raster(plan, world_to_frame, res)
+    centre = tf.apply(world_to_frame, centre_w)
+    w, h = plan.size_m
+    frame_to_world = tf.invert(world_to_frame)
+
+    def inside(pts: np.ndarray) -> np.ndarray:
+        q = tf.apply(frame_to_world, pts)
+        return (q[:, 0] > 0.2) & (q[:, 0] < w - 0.2) & (q[:, 1] > 0.2) & (q[:, 1] < h - 0.2)
+
+    vps = _viewpoints(occ, lo, res, centre, radius, int(np.clip(radius * 8, 15, 120)), rng, inside)
+    return simulate_map(occ, lo, res, vps, rng, damage=damage)
+
+
+def generate_pairs(
+    n_pairs: int = 300,
+    seed: int = 0,
+    *,
+    res: float = 0.05,
+    radius_m: float = 5.0,
+    plan_size_m: tuple[float, float] = (24.0, 18.0),
+    no_overlap_fraction: float = 0.15,
+    damage: bool = True,
+    plan_source: str = "synthetic",
+    worlds: Sequence[str] = ("lab",),
+) -> list[MapPair]:
+    """Seeded benchmark pairs: about `no_overlap_fraction` of them do not overlap
+    (half of those from two different plans); the others have 10-80 % overlap.
+
+    Raises:
+        ValueError: an unknown `plan_source`.
+    """
+    if plan_source not in ("synthetic", "worlds"):
+        raise ValueError(f"plan_source must be 'synthetic' or 'worlds', got {plan_source!r}")
+    rng = np.random.default_rng(seed)
+    world_plans = [load_world_plan(name, res) for name in worlds] if plan_source == "worlds" else []
+
+    def new_plan() -> FloorPlan | RasterPlan:
+        if world_plans:
+            return world_plans[int(rng.integers(len(world_plans)))]
+        return make_floor_plan(rng, plan_size_m)
+
+    pairs: list[MapPair] = []
+    attempts = 0
+    while len(pairs) < n_pairs and attempts < n_pairs * 20:
+        attempts += 1
+        plan = new_plan()
+        w, h = plan.size_m
+        heading = rng.uniform(0, 2 * np.pi)
+        frame_b = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), heading])  # world -> B
+        frame_a = np.zeros(3)
+        true_b_to_a = tf.compose(frame_a, tf.invert(frame_b))
+        want_none = rng.random() < no_overlap_fraction
+        mx, my = min(radius_m * 0.6, w / 2), min(radius_m * 0.6, h / 2)
+        ca = np.array([rng.uniform(mx, w - mx), rng.uniform(my, h - my)])
+        kind = "overlap"
+        if want_none and rng.random() < 0.5:
+            kind = "different"
+            plan_b = new_plan()
+            if plan_b is plan and len(world_plans) < 2:
+                plan_b = make_floor_plan(rng, plan_size_m)  # one world only: a synthetic plan is "different"
+            cb = np.array([rng.uniform(0.3 * w, 0.7 * w), rng.uniform(0.3 * h, 0.7 * h)])
+        else:
+            plan_b = plan
+            ang = rng.uniform(0, 2 * np.pi)
+            dist = rng.uniform(2 * radius_m + 9.0, 2 * radius_m + 12.0) if want_none else rng.uniform(0.4, 2.0) * radius_m
+            cb = np.clip(ca + dist * np.array([np.cos(ang), np.sin(ang)]), 1.0, [w - 1.0, h - 1.0])
+            kind = "disjoint" if want_none else "overlap"
+        map_a = _robot_map(plan, frame_a, ca, radius_m, res, rng, damage)
+        map_b = _robot_map(plan_b, frame_b, cb, radius_m, res, rng, damage)
+        if map_a.known().sum() < 500 or map_b.known().sum() < 500:
+            continue
+        if kind == "different":
+            overlap = 0.0
+        else:
+            v = Verifier(map_a, map_b).check(true_b_to_a)
+            overlap = v.overlap_fraction
+        if kind == "disjoint" and v.overlap_cells > 0:
+            continue
+        if kind == "overlap" and not (0.1 <= overlap <= 0.8):
+            continue
+        pairs.append(MapPair(len(pairs), map_a, map_b, true_b_to_a, float(overlap), kind))
+    return pairs
+
+
+def _bin_name(lo: float, hi: float) -> str:
+    return "none" if hi == 0 else f"{int(lo * 100)}-{int(hi * 100)}%"
+
+
+def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "mexplore"), seed: int = 0, progress: Callable | None = None) -> dict:
+    """Score merge methods on `pairs`, all in this run.
+
+    Returns:
+        {"rows": [per pair and method], "summary": {method: figures}}.
+    """
+    from cslam.merge.api import merge_pair
+
+    methods = list(methods)
+    rows = []
+    it = progress(pairs) if progress else pairs
+    for pair in it:
+        kb = pair.map_b.known()
+        iy, ix = np.nonzero(kb)
+        centroid = pair.map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
+        for method in methods:
+            rng = np.random.default_rng([seed, pair.pair_id])
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = merge_pair(pair.map_a, pair.map_b, method=method, rng=rng)
+            ms = (time.perf_counter() - t0) * 1000.0
+            cpu_ms = (time.process_time() - c0) * 1000.0
+            rot_err, trans_err = tf.error(res.transform, pair.true_b_to_a, centroid)
+            overlaps = pair.kind == "overlap"
+            success = bool(overlaps and res.accepted and rot_err <= SUCCESS_ROT_RAD and trans_err <= SUCCESS_TRANS_M)
+            false_merge = bool(res.accepted and (not overlaps or rot_err > FALSE_ROT_RAD or trans_err > FALSE_TRANS_M))
+            rows.append(
+                {
+                    "pair": pair.pair_id,
+                    "method": method,
+                    "kind": pair.kind,
+                    "overlap": pair.overlap,
+                    "cells": int(pair.map_a.log_odds.size + pair.map_b.log_odds.size) // 2,
+                    "accepted": bool(res.accepted),
+                    "rot_err_deg": float(np.rad2deg(rot_err)),
+                    "trans_err_m": trans_err,
+                    "success": success,
+                    "false_merge": false_merge,
+                    "confidence": res.confidence,
+                    "acceptance_index": res.acceptance_index,
+                    "overlap_cells": res.overlap_cells,
+                    "wall_agree_cells": res.wall_agree_cells,
+                    "reason": res.reason,
+                    "ms": ms,
+                    "cpu_ms": cpu_ms,
+                }
+            )
+    return {"rows": rows, "summary": summarize(rows, methods)}
+
+
+def summarize(rows: list[dict], methods: Sequence[str]) -> dict:
+    out: dict = {}
+    for method in methods:
+        mine = [r for r in rows if r["method"] == method]
+        s: dict = {"pairs": len(mine)}
+        for lo, hi in OVERLAP_BINS:
+            if hi == 0:
+                sel = [r for r in mine if r["kind"] != "overlap"]
+                s["none_pairs"] = len(sel)
+                s["none_accepted_pct"] = 100.0 * np.mean([r["accepted"] for r in sel]) if sel else None
+                continue
+            sel = [r for r in mine if r["kind"] == "overlap" and lo <= r["overlap"] < hi + (1e-9 if hi == 0.8 else 0)]
+            name = _bin_name(lo, hi)
+            s[f"success_pct_{name}"] = 100.0 * np.mean([r["success"] for r in sel]) if sel else None
+            s[f"pairs_{name}"] = len(sel)
+        ge30 = [r for r in mine if r["kind"] == "overlap" and r["overlap"] >= 0.3]
+        s["success_pct_ge30"] = 100.0 * np.mean([r["success"] for r in ge30]) if ge30 else None
+        s["false_merge_pct"] = 100.0 * np.mean([r["false_merge"] for r in mine]) if mine else None
+        s["false_merges"] = int(sum(r["false_merge"] for r in mine))
+        ms = np.array([r["ms"] for r in mine]) if mine else np.zeros(1)
+        cpu = np.array([r["cpu_ms"] for r in mine]) if mine else np.zeros(1)
+        s["ms_per_pair_median"] = float(np.median(ms))
+        s["ms_per_pair_p95"] = float(np.percentile(ms, 95))
+        # CPU time of this process: what one core spends, less sensitive to a busy machine
+        s["cpu_ms_per_pair_median"] = float(np.median(cpu))
+        s["cpu_ms_per_pair_p95"] = float(np.percentile(cpu, 95))
+        s["cells_per_map_median"] = float(np.median([r["cells"] for r in mine])) if mine else 0.0
+        out[method] = s
+    return out
+
+
+def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence[float] = (3.0, 5.0, 8.0, 12.0), pairs_per_size: int = 5, seed: int = 0) -> list[dict]:
+    """Median time per pair against map size (cells per map side), per method."""
+    from cslam.merge.api import merge_pair
+
+    out = []
+    for radius in radii_m:
+        size = 2 * radius + 10.0
+        pairs = generate_pairs(pairs_per_size, seed, radius_m=radius, plan_size_m=(size + 6, size + 2), no_overlap_fraction=0.0)
+        side = float(np.mean([np.sqrt(p.map_a.log_odds.size) for p in pairs]))
+        for method in methods:
+            ms, cpu = [], []
+            for p in pairs:
+                t0, c0 = time.perf_counter(), time.process_time()
+                merge_pair(p.map_a, p.map_b, method=method, rng=np.random.default_rng(seed))
+                ms.append((time.perf_counter() - t0) * 1000.0)
+                cpu.append((time.process_time() - c0) * 1000.0)
+            out.append({"method": method, "radius_m": radius, "cells_per_side": side, "ms_per_pair_median": float(np.median(ms)), "cpu_ms_per_pair_median": float(np.median(cpu))})
+    return out
+
+
+def run_suite(n_pairs: int = 300, seed: int = 0, methods: Sequence[str] = ("ours", "mexplore"), *, growth: bool = True, show_progress: bool = True) -> dict:
+    """Generate the pair set, score every method on it in this run, and
+    (optionally) time growth with map size. What `cslam bench` can call."""
+    progress = None
+    if show_progress:
+        from tqdm import tqdm
+
+        progress = lambda it: tqdm(it, desc="merge pairs", file=sys.stderr)  # noqa: E731
+    t0 = time.perf_counter()
+    pairs = generate_pairs(n_pairs, seed)
+    gen_s = time.perf_counter() - t0
+    result = run_benchmark(pairs, methods, seed, progress)
+    result["generation_s"] = gen_s
+    result["pairs_by_kind"] = {k: sum(p.kind == k for p in pairs) for k in ("overlap", "disjoint", "different")}
+    if growth:
+        result["time_growth"] = time_growth(methods, seed=seed)
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m cslam.merge.benchmark --pairs 300 --seed 0 --out out/merge_bench`."""
+    import argparse
+    from pathlib import Path
+
+    from cslam.commands.common import prepare_out, write_json
+
+    ap = argparse.ArgumentParser(description="map-merging benchmark: ours vs the m-explore baseline")
+    ap.add_argument("--pairs", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--methods", default="ours,mexplore")
+    ap.add_argument("--no-growth", action="store_true", help="skip the time-vs-map-size sweep")
+    ap.add_argument("--out", type=Path, default=Path("out/merge_bench"))
+    args = ap.parse_args(argv)
+    out = prepare_out(args.out)
+    result = run_suite(args.pairs, args.seed, [m.strip() for m in args.methods.split(",")], growth=not args.no_growth)
+    write_json(out / "rows.json", result.pop("rows"))
+    write_json(out / "metrics.json", result)
+    print(json.dumps(result["summary"], indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

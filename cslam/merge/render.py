@@ -1,0 +1,72 @@
+"""Renderings of an occupancy grid for feature detection and correlation.
+
+The unknown/free border is not a wall: it moves with every scan and is the
+strongest edge of a naive rendering, so features found on it match nothing
+stable. Here unknown and free cells render alike (black) and only occupied
+cells (white, smoothed) carry structure. Images keep the grid's layout
+(row = iy from the bottom), so a rotation in image coordinates is a CCW
+rotation in the map frame.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from cslam.maps import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap
+
+
+_L_OCC = float(np.log(OCCUPIED_THRESH / (1 - OCCUPIED_THRESH)))
+_L_FREE = float(np.log(FREE_THRESH / (1 - FREE_THRESH)))
+
+
+def masks(grid: OccupancyMap) -> tuple[np.ndarray, np.ndarray]:
+    """(occupied, free) bool masks with map_server's thresholds, compared in
+    log-odds (the same classes as `OccupancyMap.occupied/free`, without exp)."""
+    lo = grid.log_odds
+    return lo > _L_OCC, (lo < _L_FREE) & (lo != 0)
+
+
+def points_of(mask: np.ndarray, grid: OccupancyMap) -> np.ndarray:
+    """Cell centres [K, 2] (metres, map frame) of the True cells of `mask`."""
+    iy, ix = np.nonzero(mask)
+    return grid.centres_of(np.stack([ix, iy], axis=1))
+
+
+def feature_image(grid: OccupancyMap, sigma_cells: float = 1.0) -> np.ndarray:
+    """uint8 image: occupied cells 255 smoothed by a Gaussian, free and unknown 0."""
+    occ = masks(grid)[0].astype(np.float32)
+    if sigma_cells > 0:
+        occ = cv2.GaussianBlur(occ, (0, 0), sigma_cells)
+        occ = occ / max(float(occ.max()), 1e-6)
+    return np.clip(occ * 255.0, 0, 255).astype(np.uint8)
+
+
+def coarse_layers(occ: np.ndarray, free: np.ndarray, factor: int, sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Area-downsampled (occupied, free) float32 layers; occupied smoothed so that
+    walls a cell apart still correlate.
+
+    Args:
+        occ, free: bool masks at full resolution.
+        factor: integer downsampling factor (1 keeps the resolution).
+        sigma: Gaussian sigma in coarse cells applied to the occupied layer.
+    """
+    o = occ.astype(np.float32)
+    f = free.astype(np.float32)
+    if factor > 1:
+        ny, nx = occ.shape
+        py, px = (-ny) % factor, (-nx) % factor
+        if py or px:
+            o = np.pad(o, ((0, py), (0, px)))
+            f = np.pad(f, ((0, py), (0, px)))
+        o = o.reshape(o.shape[0] // factor, factor, o.shape[1] // factor, factor).max(axis=(1, 3))
+        f = f.reshape(f.shape[0] // factor, factor, f.shape[1] // factor, factor).mean(axis=(1, 3))
+    if sigma > 0:
+        o = cv2.GaussianBlur(o, (0, 0), sigma)
+    return o, f
+
+
+def mexplore_image(grid: OccupancyMap) -> np.ndarray:
+    """m-explore's rendering: the int8 OccupancyGrid data read as uint8
+    (unknown -1 -> 255, free 0, occupied 100)."""
+    return grid.trinary().view(np.uint8).copy()

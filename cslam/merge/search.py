@@ -1,0 +1,145 @@
+"""Non-feature hypotheses: a rotation spectrum, then cross-correlation.
+
+Rotation: the histograms of wall-gradient orientation (mod 180 degrees,
+magnitude-weighted) of both maps are circularly cross-correlated; each peak
+gives a rotation theta, and theta + 180 is tried too. This is the idea of the
+Hough-spectrum method (Carpin) on gradients instead of Hough lines.
+
+Translation, per candidate rotation: B's coarse layers are rotated and
+correlated with A's by FFT, with the score
+    sum occ_B * (occ_A - alpha free_A)  -  alpha * sum free_B * occ_A,
+so walls meeting walls count for a hypothesis and walls meeting free space
+against it. The best peaks over all rotations are the hypotheses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import fft as sfft
+
+from cslam.maps import OccupancyMap
+from cslam.merge import render
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Parameters of the search.
+
+    Attributes:
+        coarse_cells: coarse layers are downsampled so the larger side of A is
+            about this many cells.
+        bin_deg: orientation histogram bin.
+        rotation_peaks: rotation spectrum peaks kept (each also + 180 deg).
+        peaks_per_rotation: correlation peaks kept per rotation.
+        max_hypotheses: hypotheses returned over all rotations.
+        alpha: weight of wall-vs-free disagreement in the correlation.
+    """
+
+    coarse_cells: int = 160
+    bin_deg: float = 0.5
+    rotation_peaks: int = 4
+    peaks_per_rotation: int = 3
+    max_hypotheses: int = 12
+    alpha: float = 0.5
+
+
+def orientation_histogram(occ: np.ndarray, bin_deg: float) -> np.ndarray:
+    """Magnitude-weighted histogram of wall-gradient orientation mod 180 degrees."""
+    img = cv2.GaussianBlur(occ.astype(np.float32), (0, 0), 1.0)
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.hypot(gx, gy)
+    keep = mag > 1e-3
+    ang = np.arctan2(gy[keep], gx[keep]) % np.pi
+    nbins = int(round(180.0 / bin_deg))
+    hist, _ = np.histogram(ang, bins=nbins, range=(0.0, np.pi), weights=mag[keep])
+    # soften binning so a wall at a bin edge does not split its vote
+    k = np.exp(-0.5 * (np.arange(-4, 5) / 1.5) ** 2)
+    hist = np.convolve(np.concatenate([hist[-4:], hist, hist[:4]]), k / k.sum(), mode="valid")
+    return hist.astype(np.float64)
+
+
+def rotation_candidates(occ_a: np.ndarray, occ_b: np.ndarray, cfg: SearchConfig) -> list[float]:
+    """Rotations (rad) that take B's wall orientations onto A's, best first."""
+    ha = orientation_histogram(occ_a, cfg.bin_deg)
+    hb = orientation_histogram(occ_b, cfg.bin_deg)
+    corr = np.real(np.fft.ifft(np.fft.fft(ha) * np.conj(np.fft.fft(hb))))
+    n = corr.size
+    out: list[float] = []
+    c = corr.copy()
+    sep = int(round(6.0 / cfg.bin_deg))
+    for _ in range(cfg.rotation_peaks):
+        k = int(np.argmax(c))
+        if not np.isfinite(c[k]) or c[k] <= 0:
+            break
+        y0, y1, y2 = corr[(k - 1) % n], corr[k], corr[(k + 1) % n]
+        den = y0 - 2 * y1 + y2
+        sub = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+        theta = np.deg2rad((k + sub) * cfg.bin_deg)
+        out += [float(theta), float(theta + np.pi)]
+        idx = (np.arange(k - sep, k + sep + 1)) % n
+        c[idx] = -np.inf
+    return out
+
+
+def _rotate_into_canvas(img: np.ndarray, yaw: float, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate `img` by `yaw` (CCW in grid coordinates) about its centre into a
+    square canvas; returns (canvas, 2x3 affine in corner coordinates)."""
+    h, w = img.shape
+    c, s = np.cos(yaw), np.sin(yaw)
+    r = np.array([[c, -s], [s, c]])
+    cb = np.array([w / 2.0, h / 2.0])
+    cd = np.array([size / 2.0, size / 2.0])
+    t_corner = cd - r @ cb
+    # cv2 puts pixel centres at integers: idx = corner - 0.5
+    t_idx = r @ np.array([0.5, 0.5]) + t_corner - 0.5
+    m = np.hstack([r, t_idx[:, None]]).astype(np.float64)
+    out = cv2.warpAffine(img, m, (size, size), flags=cv2.INTER_LINEAR, borderValue=0)
+    return out, np.hstack([r, t_corner[:, None]])
+
+
+def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchConfig = SearchConfig()) -> list[tuple[np.ndarray, float]]:
+    """Candidate transforms B -> A (metric, (dx, dy, dyaw)) with correlation scores, best first."""
+    occ_a, free_a = render.masks(grid_a)
+    occ_b, free_b = render.masks(grid_b)
+    if not occ_a.any() or not occ_b.any():
+        return []
+    yaws = rotation_candidates(occ_a, occ_b, cfg)
+    factor = max(1, int(round(max(grid_a.shape + grid_b.shape) / cfg.coarse_cells)))
+    oa, fa = render.coarse_layers(occ_a, free_a, factor)
+    ob, fb = render.coarse_layers(occ_b, free_b, factor)
+    hb, wb = ob.shape
+    size = int(np.ceil(np.hypot(hb, wb))) + 2
+    ha_, wa_ = oa.shape
+    shape = (sfft.next_fast_len(ha_ + size), sfft.next_fast_len(wa_ + size))
+    spec_a1 = sfft.rfft2(oa - cfg.alpha * fa, shape)
+    spec_a2 = sfft.rfft2(oa, shape)
+    found: list[tuple[float, float, np.ndarray]] = []
+    nms = 3
+    for yaw in yaws:
+        rob, m = _rotate_into_canvas(ob, yaw, size)
+        rfb, _ = _rotate_into_canvas(fb, yaw, size)
+        corr = sfft.irfft2(spec_a1 * np.conj(sfft.rfft2(rob, shape)) - cfg.alpha * spec_a2 * np.conj(sfft.rfft2(rfb, shape)), shape)
+        for _ in range(cfg.peaks_per_rotation):
+            k = int(np.argmax(corr))
+            ky, kx = divmod(k, corr.shape[1])
+            score = float(corr[ky, kx])
+            if score <= 0:
+                break
+            corr[max(0, ky - nms) : ky + nms + 1, max(0, kx - nms) : kx + nms + 1] = -np.inf
+            ty = ky if ky < ha_ else ky - shape[0]
+            tx = kx if kx < wa_ else kx - shape[1]
+            found.append((score, yaw, m[:, 2] + np.array([tx, ty], dtype=np.float64)))
+    found.sort(key=lambda f: -f[0])
+    out = []
+    res = grid_a.resolution_m
+    oa_xy, ob_xy = np.asarray(grid_a.origin_xy), np.asarray(grid_b.origin_xy)
+    for score, yaw, t_coarse in found[: cfg.max_hypotheses]:
+        r = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        # corner coords: u_A = R u_B + factor * t_coarse; world x = origin + res * u
+        xy = oa_xy + res * factor * t_coarse - r @ ob_xy
+        out.append((np.array([xy[0], xy[1], float((yaw + np.pi) % (2 * np.pi) - np.pi)]), score))
+    return out
