@@ -126,6 +126,8 @@ def load_map(yaml_path: str | os.PathLike) -> OccupancyMap:
         meta = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise InputError(f"{yaml_path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise InputError(f"{yaml_path}: not valid YAML: nested too deeply") from None
     if not isinstance(meta, dict):
         raise InputError(f"{yaml_path}: expected a mapping of map_server fields")
 
@@ -250,13 +252,15 @@ def _read_pgm(path: Path) -> np.ndarray:
     else:
         try:
             values = np.array(data[pos:].split(), dtype=np.int64)
-        except ValueError:
-            raise InputError(f"{path}: corrupt P2 PGM: non-numeric pixel value") from None
+        except (ValueError, OverflowError):
+            raise InputError(f"{path}: corrupt P2 PGM: a pixel value is not an integer in 0..maxval") from None
         if values.size < count:
             raise InputError(f"{path}: truncated PGM: {width} x {height} needs {count} values, found {values.size}")
         values = values[:count]
     if values.max(initial=0) > maxval:
         raise InputError(f"{path}: corrupt PGM: a pixel exceeds maxval {maxval}")
+    if values.min(initial=0) < 0:
+        raise InputError(f"{path}: corrupt PGM: negative pixel value {int(values.min())}")
     return values.reshape(height, width).astype(np.float64) / float(maxval)
 
 
