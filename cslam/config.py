@@ -1,0 +1,312 @@
+"""Parameters of the RBPF, one dataclass per concern, loadable from YAML.
+
+Names follow GMapping's (the ROS `slam_gmapping` parameter names are given in
+the field comments) so a GMapping configuration translates one to one.
+
+Two profiles ship:
+- `sick`: GMapping's defaults for SICK-type lasers in CARMEN logs (30 particles,
+  linearUpdate 1.0, angularUpdate 0.5), one configuration for every such log.
+- `turtlebot3`: the TurtleBot3 gmapping configuration (100 particles, 0.05 m,
+  maxUrange 3.0, linearUpdate 1.0, angularUpdate 0.2, minimumScore 50).
+
+YAML layout (every section and key optional; unknown keys are refused)::
+
+    profile: sick          # base profile the rest overrides
+    grid: {resolution_m: 0.05}
+    motion: {srr: 0.1, srt: 0.2, str: 0.1, stt: 0.2}
+    matcher: {sigma: 0.05, max_urange_m: 30.0}
+    filter: {particles: 30, resample_threshold: 0.5}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from cslam.errors import InputError
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """Occupancy grid.
+
+    Attributes:
+        resolution_m: cell size (`delta`).
+        initial_size_m: side of the square the grid starts with, centred on the start.
+        occ_thresh: hits/visits above which a cell is occupied (`occ_thresh`, 0.25).
+        log_odds_occ: log-odds given to occupied cells on export (> logit(0.65)).
+        log_odds_free: log-odds given to free cells on export (< logit(0.196)).
+        tile_cells: side of a copy-on-write tile in cells (a power of two).
+    """
+
+    resolution_m: float = 0.05
+    initial_size_m: float = 20.0
+    occ_thresh: float = 0.25
+    log_odds_occ: float = 2.0
+    log_odds_free: float = -2.0
+    tile_cells: int = 32
+
+    def validate(self) -> None:
+        _positive("grid.resolution_m", self.resolution_m)
+        _positive("grid.initial_size_m", self.initial_size_m)
+        _in_range("grid.occ_thresh", self.occ_thresh, 0.0, 1.0)
+        if not self.log_odds_occ > 0.62:  # logit(0.65): map_server must read it as occupied
+            raise InputError(f"grid.log_odds_occ: must be > 0.62 (logit 0.65), got {self.log_odds_occ}")
+        if not self.log_odds_free < -1.41:  # logit(0.196)
+            raise InputError(f"grid.log_odds_free: must be < -1.41 (logit 0.196), got {self.log_odds_free}")
+        if self.tile_cells not in (8, 16, 32, 64, 128):
+            raise InputError(f"grid.tile_cells: must be one of 8, 16, 32, 64, 128, got {self.tile_cells}")
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """GMapping's odometry noise (std per unit of motion).
+
+    Attributes:
+        srr: translation error from translation (`srr`).
+        srt: rotation error from translation, rad/m (`srt`).
+        str: translation error from rotation, m/rad (`str`).
+        stt: rotation error from rotation (`stt`).
+    """
+
+    srr: float = 0.1
+    srt: float = 0.2
+    str: float = 0.1
+    stt: float = 0.2
+
+    def validate(self) -> None:
+        for f in fields(self):
+            _non_negative(f"motion.{f.name}", getattr(self, f.name))
+
+
+@dataclass(frozen=True)
+class MatcherConfig:
+    """Scan matcher and observation likelihood.
+
+    Attributes:
+        sigma: std of the end-point distance in the score (`sigma`, m).
+        lsigma: std of the end-point distance in the likelihood (`lsigma`, m).
+        ogain: weight smoothing, gain = 1 / (ogain * particles) (`ogain`).
+        kernel_size: half size of the search window for the nearest hit (`kernelSize`).
+        lstep: first linear step of the hill climber (`lstep`, m).
+        astep: first angular step (`astep`, rad).
+        iterations: step halvings (`iterations`).
+        min_score: below this score the match is refused and odometry kept (`minimumScore`).
+        lskip: use every (lskip + 1)-th beam (`lskip`).
+        max_urange_m: usable range: longer returns only clear cells up to it (`maxUrange`).
+        null_likelihood: per-beam log-likelihood when no hit is near (GMapping's -0.5).
+        proposal: "optimum" (the pose the matcher found, as the C++ GMapping does) or
+            "gaussian" (sample from the Gaussian fitted to the likelihood around it).
+    """
+
+    sigma: float = 0.05
+    lsigma: float = 0.075
+    ogain: float = 3.0
+    kernel_size: int = 1
+    lstep: float = 0.05
+    astep: float = 0.05
+    iterations: int = 5
+    min_score: float = 0.0
+    lskip: int = 0
+    max_urange_m: float = 80.0
+    null_likelihood: float = -0.5
+    proposal: str = "optimum"
+
+    def validate(self) -> None:
+        for name in ("sigma", "lsigma", "ogain", "lstep", "astep", "max_urange_m"):
+            _positive(f"matcher.{name}", getattr(self, name))
+        _int_range("matcher.kernel_size", self.kernel_size, 0, 5)
+        _int_range("matcher.iterations", self.iterations, 1, 20)
+        _int_range("matcher.lskip", self.lskip, 0, 100)
+        _non_negative("matcher.min_score", self.min_score)
+        if self.proposal not in ("optimum", "gaussian"):
+            raise InputError(f"matcher.proposal: must be 'optimum' or 'gaussian', got {self.proposal!r}")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Particle filter.
+
+    Attributes:
+        particles: number of particles (`particles`).
+        resample_threshold: resample when N_eff < threshold * particles (`resampleThreshold`).
+        linear_update: process a scan after this much travel, m (`linearUpdate`).
+        angular_update: ... or this much rotation, rad (`angularUpdate`).
+        temporal_update: ... or this much time, s; negative disables (`temporalUpdate`).
+    """
+
+    particles: int = 30
+    resample_threshold: float = 0.5
+    linear_update: float = 1.0
+    angular_update: float = 0.5
+    temporal_update: float = -1.0
+
+    def validate(self) -> None:
+        _int_range("filter.particles", self.particles, 1, 100_000)
+        _in_range("filter.resample_threshold", self.resample_threshold, 0.0, 1.0)
+        _non_negative("filter.linear_update", self.linear_update)
+        _non_negative("filter.angular_update", self.angular_update)
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """Everything the RBPF needs, one section per concern."""
+
+    grid: GridConfig = field(default_factory=GridConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    matcher: MatcherConfig = field(default_factory=MatcherConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+    def validate(self) -> "SlamConfig":
+        """Check every section; returns self. Raises InputError naming the field."""
+        self.grid.validate()
+        self.motion.validate()
+        self.matcher.validate()
+        self.filter.validate()
+        return self
+
+    def with_particles(self, n: int) -> "SlamConfig":
+        return replace(self, filter=replace(self.filter, particles=int(n))).validate()
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_SECTIONS = {"grid": GridConfig, "motion": MotionConfig, "matcher": MatcherConfig, "filter": FilterConfig}
+
+PROFILES: dict[str, SlamConfig] = {
+    "sick": SlamConfig(
+        grid=GridConfig(initial_size_m=40.0),
+        motion=MotionConfig(),
+        matcher=MatcherConfig(max_urange_m=80.0),
+        filter=FilterConfig(particles=30, linear_update=1.0, angular_update=0.5),
+    ),
+    "turtlebot3": SlamConfig(
+        grid=GridConfig(initial_size_m=20.0),
+        motion=MotionConfig(),
+        matcher=MatcherConfig(max_urange_m=3.0, min_score=50.0),
+        filter=FilterConfig(particles=100, linear_update=1.0, angular_update=0.2, temporal_update=0.5),
+    ),
+}
+
+
+def get_profile(name: str) -> SlamConfig:
+    """A shipped profile by name. Raises InputError for an unknown name."""
+    if name not in PROFILES:
+        raise InputError(f"profile: unknown {name!r}; known: {', '.join(sorted(PROFILES))}")
+    return PROFILES[name]
+
+
+def config_from_dict(data: dict[str, Any], *, base: SlamConfig | None = None, source: str = "config") -> SlamConfig:
+    """Build a SlamConfig from nested dicts (as YAML gives them).
+
+    Args:
+        data: {"profile": name?, "grid": {...}, "motion": {...}, ...}.
+        base: profile the values override (default: `data["profile"]` or `sick`).
+        source: file name used in error messages.
+    Raises:
+        InputError: unknown section or key, wrong type, out-of-range value.
+    """
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a mapping at the top level")
+    data = dict(data)
+    profile = data.pop("profile", None)
+    if base is None:
+        base = get_profile(profile) if profile is not None else PROFILES["sick"]
+    elif profile is not None:
+        base = get_profile(profile)
+    sections = {}
+    for name, value in data.items():
+        if name not in _SECTIONS:
+            raise InputError(f"{source}: unknown section {name!r}; known: {', '.join(_SECTIONS)}")
+        if not isinstance(value, dict):
+            raise InputError(f"{source}: section {name!r} must be a mapping")
+        current = getattr(base, name)
+        known = {f.name: f for f in fields(current)}
+        updates = {}
+        for key, v in value.items():
+            if key not in known:
+                raise InputError(f"{source}: {name}.{key}: unknown key; known: {', '.join(known)}")
+            default = getattr(current, key)
+            updates[key] = _coerce(f"{source}: {name}.{key}", v, default)
+        sections[name] = replace(current, **updates)
+    cfg = replace(base, **sections)
+    try:
+        return cfg.validate()
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def load_config(path: str | Path, *, base: SlamConfig | None = None) -> SlamConfig:
+    """Load a SlamConfig from a YAML file (yaml.safe_load). Raises InputError."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read config: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML: {exc}".splitlines()[0]) from None
+    return config_from_dict(data or {}, base=base, source=str(path))
+
+
+def _coerce(where: str, value: Any, default: Any) -> Any:
+    if isinstance(default, bool) or value is None:
+        raise InputError(f"{where}: unsupported value {value!r}")
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InputError(f"{where}: expected a string, got {value!r}")
+        return value
+    raise InputError(f"{where}: unsupported value {value!r}")
+
+
+def _positive(name: str, v: float) -> None:
+    if not (v == v and v > 0 and v != float("inf")):
+        raise InputError(f"{name}: must be > 0, got {v}")
+
+
+def _non_negative(name: str, v: float) -> None:
+    if not (v == v and v >= 0 and v != float("inf")):
+        raise InputError(f"{name}: must be >= 0, got {v}")
+
+
+def _in_range(name: str, v: float, lo: float, hi: float) -> None:
+    if not (lo <= v <= hi):
+        raise InputError(f"{name}: must be in [{lo}, {hi}], got {v}")
+
+
+def _int_range(name: str, v: int, lo: int, hi: int) -> None:
+    if not (lo <= v <= hi):
+        raise InputError(f"{name}: must be in [{lo}, {hi}], got {v}")
+
+
+# Factories in the kiss-icp style: one place that turns a config into a component.
+def get_motion_model(config: SlamConfig, rng):
+    from cslam.motion import OdometryMotionModel
+
+    return OdometryMotionModel(config.motion, rng)
+
+
+def get_grid(config: SlamConfig, n_particles: int | None = None, centre_xy=(0.0, 0.0)):
+    from cslam.grid import TiledGrids
+
+    return TiledGrids(config.grid, n_particles or config.filter.particles, centre_xy=centre_xy)
+
+
+def get_matcher(config: SlamConfig):
+    from cslam.matcher import ScanMatcher
+
+    return ScanMatcher(config.matcher, config.grid)

@@ -1,0 +1,306 @@
+"""Per-particle occupancy grids as copy-on-write tiles in one shared pool.
+
+GMapping's cell model: each cell counts `hits` (beams that ended in it) and
+`visits` (beams that crossed or ended in it) and accumulates the hit points, so
+a cell's occupancy is hits / visits and its "mean hit" is a sub-cell point the
+scan matcher measures distances to. Unknown cells have visits == 0.
+
+Storage (why: 600 particles must fit and resampling must not copy maps):
+- `pool`: float32 [K, T, T, 4]: K tiles of T x T cells, channels (last, so one
+  cell is one cache line) hits, visits, and the sums of the hit offsets (x, y) from the cell centre.
+- `tables`: int32 [N, nty, ntx]: for particle p, the pool index of each tile of its
+  map, or -1 where it has none (never observed).
+- `refcount`: int32 [K]: how many table entries point at each tile.
+Resampling copies only the tables (a few kB per particle) and recounts
+references; a particle that writes into a tile shared with others first copies
+that one tile (copy on write), so only the tiles a scan touches are duplicated
+(GMapping's HierarchicalArray2D does the same with its patches). Freed tiles
+go to a free list; the pool grows by doubling. The grid grows (tables padded
+with -1, origin moved by whole tiles) when a scan reaches beyond it.
+
+No-returns (0, NaN, inf, < min or >= max range; see `cslam.scan`) clear and mark
+nothing. Returns beyond the usable range `max_urange_m` clear the cells up to
+that range and mark none, as GMapping does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from cslam.config import GridConfig
+from cslam.maps import OccupancyMap
+
+HITS, VISITS, SUMX, SUMY = 0, 1, 2, 3
+
+
+@njit(cache=True, inline="always")
+def tile_of(table, shift, ix, iy):
+    """Pool index of the tile holding cell (ix, iy) in one particle's map; -1 if none."""
+    ty = iy >> shift
+    tx = ix >> shift
+    if iy < 0 or ix < 0 or ty >= table.shape[0] or tx >= table.shape[1]:
+        return -1
+    return table[ty, tx]
+
+
+@njit(cache=True)
+def _grow_pool(pool, refcount, free_stack, n_free, need):
+    k_old = pool.shape[0]
+    k_new = max(2 * k_old, k_old + need)
+    new_pool = np.empty((k_new, pool.shape[1], pool.shape[2], pool.shape[3]), dtype=pool.dtype)
+    new_pool[:k_old] = pool
+    new_ref = np.zeros(k_new, dtype=refcount.dtype)
+    new_ref[:k_old] = refcount
+    new_free = np.empty(k_new, dtype=free_stack.dtype)
+    new_free[:n_free] = free_stack[:n_free]
+    for i in range(k_new - 1, k_old - 1, -1):
+        new_free[n_free] = i
+        n_free += 1
+    return new_pool, new_ref, new_free, n_free
+
+
+@njit(cache=True)
+def _writable(pool, refcount, free_stack, n_free, table, ty, tx):
+    """Make tile (ty, tx) of `table` private (copy on write); returns (k, n_free)."""
+    k = table[ty, tx]
+    if k >= 0 and refcount[k] == 1:
+        return k, n_free
+    n_free -= 1
+    k_new = free_stack[n_free]
+    if k < 0:
+        pool[k_new] = 0.0
+    else:
+        pool[k_new] = pool[k]
+        refcount[k] -= 1
+    refcount[k_new] = 1
+    table[ty, tx] = k_new
+    return k_new, n_free
+
+
+@njit(cache=True)
+def _integrate(pool, refcount, free_stack, n_free, tables, particles, shift, ox, oy, res,
+               laser_poses, ranges, cosb, sinb, urange):
+    """Ray-trace one scan into the maps of `particles` (Bresenham per beam).
+
+    `ranges` holds only real returns (no-returns removed by the caller).
+    Returns the (possibly regrown) pool, refcount, free stack and free count.
+    """
+    mask = (1 << shift) - 1
+    nb = ranges.shape[0]
+    for j in range(particles.shape[0]):
+        p = particles[j]
+        table = tables[p]
+        lx, ly, lth = laser_poses[j, 0], laser_poses[j, 1], laser_poses[j, 2]
+        c, s = np.cos(lth), np.sin(lth)
+        # Upper bound of the tiles this scan can make private: its bounding box.
+        ex = np.empty(nb)
+        ey = np.empty(nb)
+        xmin, xmax, ymin, ymax = lx, lx, ly, ly
+        for b in range(nb):
+            r = min(ranges[b], urange)
+            dx = cosb[b] * c - sinb[b] * s
+            dy = cosb[b] * s + sinb[b] * c
+            ex[b] = lx + r * dx
+            ey[b] = ly + r * dy
+            xmin = min(xmin, ex[b])
+            xmax = max(xmax, ex[b])
+            ymin = min(ymin, ey[b])
+            ymax = max(ymax, ey[b])
+        tx0 = int(np.floor((xmin - ox) / res)) >> shift
+        tx1 = int(np.floor((xmax - ox) / res)) >> shift
+        ty0 = int(np.floor((ymin - oy) / res)) >> shift
+        ty1 = int(np.floor((ymax - oy) / res)) >> shift
+        need = (tx1 - tx0 + 1) * (ty1 - ty0 + 1)
+        if n_free < need:
+            pool, refcount, free_stack, n_free = _grow_pool(pool, refcount, free_stack, n_free, need)
+        x0 = int(np.floor((lx - ox) / res))
+        y0 = int(np.floor((ly - oy) / res))
+        for b in range(nb):
+            x1 = int(np.floor((ex[b] - ox) / res))
+            y1 = int(np.floor((ey[b] - oy) / res))
+            hit = ranges[b] < urange
+            # Bresenham from (x0, y0) to (x1, y1); the end cell handled after.
+            adx = abs(x1 - x0)
+            ady = -abs(y1 - y0)
+            sx = 1 if x0 < x1 else -1
+            sy = 1 if y0 < y1 else -1
+            err = adx + ady
+            x, y = x0, y0
+            last_t = -1
+            k = -1
+            while x != x1 or y != y1:
+                t_id = (y >> shift) * 65536 + (x >> shift)
+                if t_id != last_t:  # a tile made private stays private for this particle
+                    k, n_free = _writable(pool, refcount, free_stack, n_free, table, y >> shift, x >> shift)
+                    last_t = t_id
+                pool[k, y & mask, x & mask, VISITS] += 1.0
+                e2 = 2 * err
+                if e2 >= ady:
+                    err += ady
+                    x += sx
+                if e2 <= adx:
+                    err += adx
+                    y += sy
+            if hit:
+                k, n_free = _writable(pool, refcount, free_stack, n_free, table, y1 >> shift, x1 >> shift)
+                cy = y1 & mask
+                cx = x1 & mask
+                pool[k, cy, cx, HITS] += 1.0
+                pool[k, cy, cx, VISITS] += 1.0
+                pool[k, cy, cx, SUMX] += ex[b] - (ox + (x1 + 0.5) * res)
+                pool[k, cy, cx, SUMY] += ey[b] - (oy + (y1 + 0.5) * res)
+    return pool, refcount, free_stack, n_free
+
+
+def returns_of(spec, ranges_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ranges, cos, sin) of the real returns of a scan (no-returns dropped)."""
+    r = spec.check(ranges_m)
+    ok = spec.valid_mask(r)
+    return np.ascontiguousarray(r[ok]), np.ascontiguousarray(spec.cos[ok]), np.ascontiguousarray(spec.sin[ok])
+
+
+class TiledGrids:
+    """The maps of all particles (see module docstring).
+
+    Args:
+        config: grid parameters.
+        n_particles: number of maps.
+        centre_xy: world point the initial grid is centred on.
+    """
+
+    def __init__(self, config: GridConfig, n_particles: int, centre_xy=(0.0, 0.0)) -> None:
+        self.config = config
+        self.res = float(config.resolution_m)
+        self.tile = int(config.tile_cells)
+        self.shift = int(self.tile).bit_length() - 1
+        tile_m = self.tile * self.res
+        n_t = max(1, int(np.ceil(config.initial_size_m / tile_m)))
+        self.origin = np.array([centre_xy[0] - n_t * tile_m / 2, centre_xy[1] - n_t * tile_m / 2])
+        self.tables = np.full((n_particles, n_t, n_t), -1, dtype=np.int32)
+        k0 = 64
+        self.pool = np.zeros((k0, self.tile, self.tile, 4), dtype=np.float32)
+        self.refcount = np.zeros(k0, dtype=np.int32)
+        self.free_stack = np.arange(k0 - 1, -1, -1, dtype=np.int32)
+        self.n_free = k0
+
+    @property
+    def n_particles(self) -> int:
+        return self.tables.shape[0]
+
+    @property
+    def shape_cells(self) -> tuple[int, int]:
+        return self.tables.shape[1] * self.tile, self.tables.shape[2] * self.tile
+
+    def ensure_covers(self, xy_min: np.ndarray, xy_max: np.ndarray, margin_m: float = 2.0) -> None:
+        """Grow the grid (whole tiles) so the box [xy_min, xy_max] + margin lies inside."""
+        tile_m = self.tile * self.res
+        nty, ntx = self.tables.shape[1:]
+        lo = np.floor((np.asarray(xy_min) - margin_m - self.origin) / tile_m).astype(int)
+        hi = np.floor((np.asarray(xy_max) + margin_m - self.origin) / tile_m).astype(int)
+        add_lo = np.maximum(0, -lo)
+        add_hi = np.maximum(0, hi - np.array([ntx - 1, nty - 1]))
+        if not (add_lo.any() or add_hi.any()):
+            return
+        # Grow by at least a quarter so repeated growth stays cheap.
+        add_lo = np.where(add_lo > 0, np.maximum(add_lo, ntx // 4 + 1), 0)
+        add_hi = np.where(add_hi > 0, np.maximum(add_hi, nty // 4 + 1), 0)
+        new = np.full(
+            (self.n_particles, nty + add_lo[1] + add_hi[1], ntx + add_lo[0] + add_hi[0]), -1, dtype=np.int32
+        )
+        new[:, add_lo[1] : add_lo[1] + nty, add_lo[0] : add_lo[0] + ntx] = self.tables
+        self.tables = new
+        self.origin = self.origin - add_lo * tile_m
+
+    def integrate(self, laser_poses: np.ndarray, ranges: np.ndarray, cosb: np.ndarray, sinb: np.ndarray,
+                  max_urange_m: float, particles: np.ndarray | None = None) -> None:
+        """Integrate one scan (real returns only) into the maps of `particles`.
+
+        Args:
+            laser_poses: (len(particles), 3) laser poses in the world.
+            ranges, cosb, sinb: returns and their beam directions in the laser frame.
+            max_urange_m: usable range (longer returns clear up to it, mark nothing).
+            particles: which maps (default all).
+        """
+        if particles is None:
+            particles = np.arange(self.n_particles)
+        particles = np.ascontiguousarray(particles, dtype=np.int64)
+        laser_poses = np.ascontiguousarray(laser_poses, dtype=np.float64).reshape(-1, 3)
+        if ranges.size:
+            reach = float(min(ranges.max(), max_urange_m))
+            self.ensure_covers(laser_poses[:, :2].min(0) - reach, laser_poses[:, :2].max(0) + reach)
+        self.pool, self.refcount, self.free_stack, self.n_free = _integrate(
+            self.pool, self.refcount, self.free_stack, self.n_free, self.tables, particles, self.shift,
+            float(self.origin[0]), float(self.origin[1]), self.res, laser_poses,
+            np.ascontiguousarray(ranges, dtype=np.float64), np.ascontiguousarray(cosb, dtype=np.float64),
+            np.ascontiguousarray(sinb, dtype=np.float64), float(max_urange_m),
+        )
+
+    def resample(self, indices: np.ndarray) -> None:
+        """Particle i becomes a copy of old particle indices[i]; maps shared, not copied."""
+        self.tables = self.tables[np.asarray(indices)]
+        self.recount()
+
+    def share_all_from(self, p: int) -> None:
+        """Every particle takes particle p's map (used after the first scan)."""
+        self.tables[:] = self.tables[p][None]
+        self.recount()
+
+    def subset(self, particles: np.ndarray) -> "_GridView":
+        """A read-only view of some particles' maps (for the matcher)."""
+        return _GridView(self.pool, self.tables[np.asarray(particles)], self.shift, self.origin, self.res)
+
+    def recount(self) -> None:
+        used = self.tables[self.tables >= 0]
+        self.refcount = np.bincount(used, minlength=self.pool.shape[0]).astype(np.int32)
+        free = np.nonzero(self.refcount == 0)[0][::-1].astype(np.int32)
+        self.free_stack = np.empty(self.pool.shape[0], dtype=np.int32)
+        self.free_stack[: free.size] = free
+        self.n_free = int(free.size)
+
+    def channels(self, p: int) -> np.ndarray:
+        """Dense float32 [4, ny, nx] (hits, visits, sum x, sum y) of particle p's map."""
+        ny, nx = self.shape_cells
+        out = np.zeros((4, ny, nx), dtype=np.float32)
+        t = self.tile
+        tab = self.tables[p]
+        for ty, tx in zip(*np.nonzero(tab >= 0)):
+            out[:, ty * t : (ty + 1) * t, tx * t : (tx + 1) * t] = np.moveaxis(self.pool[tab[ty, tx]], -1, 0)
+        return out
+
+    def occupancy(self, p: int) -> np.ndarray:
+        """hits / visits per cell of particle p's map; -1 where unknown (GMapping's convention)."""
+        ch = self.channels(p)
+        occ = np.full(ch.shape[1:], -1.0, dtype=np.float32)
+        seen = ch[VISITS] > 0
+        occ[seen] = ch[HITS][seen] / ch[VISITS][seen]
+        return occ
+
+    def to_map(self, p: int, *, crop: bool = True) -> OccupancyMap:
+        """Particle p's map as an OccupancyMap (trinary log-odds, see GridConfig)."""
+        occ = self.occupancy(p)
+        lo = np.zeros(occ.shape, dtype=np.float32)
+        lo[occ >= 0] = self.config.log_odds_free
+        lo[occ > self.config.occ_thresh] = self.config.log_odds_occ
+        origin = self.origin.copy()
+        if crop and (occ >= 0).any():
+            iy, ix = np.nonzero(occ >= 0)
+            y0, y1, x0, x1 = iy.min(), iy.max() + 1, ix.min(), ix.max() + 1
+            lo = lo[y0:y1, x0:x1]
+            origin = origin + np.array([x0, y0]) * self.res
+        return OccupancyMap(lo, self.res, (float(origin[0]), float(origin[1])))
+
+    def memory_bytes(self) -> int:
+        """Bytes held by tiles in use plus the tables."""
+        used = self.pool.shape[0] - self.n_free
+        return int(used * self.pool[0].nbytes + self.tables.nbytes)
+
+    def unique_tiles(self) -> int:
+        return int(self.pool.shape[0] - self.n_free)
+
+
+class _GridView:
+    """The attributes the matcher reads, for a subset of particles."""
+
+    def __init__(self, pool, tables, shift, origin, res) -> None:
+        self.pool, self.tables, self.shift, self.origin, self.res = pool, tables, shift, origin, res

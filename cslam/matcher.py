@@ -1,0 +1,308 @@
+"""GMapping-style scan matcher and observation likelihood on each particle's own map.
+
+Likelihood of one beam (Grisetti et al. 2007; OpenSLAM GMapping's `ScanMatcher`):
+the end point is projected into the map; in a (2k+1)^2 window around its cell we
+look for an occupied cell (hits/visits > 0.1) whose neighbour one free step back
+along the beam is not occupied (so the beam did not pass through a wall), and take
+the one whose mean hit point is nearest to the end point, at distance d. Then
+
+    score      += exp(-d^2 / sigma)                  (for the hill climber)
+    likelihood += -d^2 / lsigma   or, if none found, null_likelihood / lsigma
+
+The hill climber starts at the motion-model pose, tries +/- lstep in x and y and
++/- astep in yaw, moves to the best improvement, halves the steps when none
+improves, and stops after `iterations` halvings. A match whose score is below
+`min_score` is refused and the odometry pose kept. Every evaluated pose and its
+likelihood is kept so a Gaussian can be fitted around the optimum (the improved
+proposal of Grisetti 2007).
+
+All loops are numba; particles are matched in parallel (prange) because the
+maps are read-only here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from cslam.config import GridConfig, MatcherConfig
+from cslam.grid import HITS, SUMX, SUMY, VISITS, tile_of
+
+FULLNESS = 0.1  # GMapping's m_fullnessThreshold
+FREE_CELL_RATIO = np.sqrt(2.0)  # GMapping's m_freeCellRatio
+MAX_ROUNDS = 200  # bound on hill-climber rounds (each 6 evaluations)
+
+
+@njit(cache=True)
+def _score_lik(pool, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
+               ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step):
+    """(score, log-likelihood, beams used) of a scan at robot pose (px, py, pth)."""
+    mask = (1 << shift) - 1
+    c, s = np.cos(pth), np.sin(pth)
+    lx = px + c * lo_x - s * lo_y
+    ly = py + s * lo_x + c * lo_y
+    lth = pth + lo_th
+    cl, sl = np.cos(lth), np.sin(lth)
+    free_delta = res * 1.4142135623730951
+    inv = 1.0 / res
+    no_hit = null_l / lsigma
+    inv_sigma = 1.0 / sigma
+    inv_lsigma = 1.0 / lsigma
+    nty = table.shape[0]
+    ntx = table.shape[1]
+    score = 0.0
+    lik = 0.0
+    used = 0
+    for b in range(0, ranges.shape[0], step):
+        r = ranges[b]
+        dx = cosb[b] * cl - sinb[b] * sl
+        dy = cosb[b] * sl + sinb[b] * cl
+        phx = lx + r * dx
+        phy = ly + r * dy
+        # Map coordinates are positive inside the grid, so int() is floor there.
+        gx = (phx - ox) * inv
+        gy = (phy - oy) * inv
+        ihx = int(np.floor(gx))
+        ihy = int(np.floor(gy))
+        ifx = int(np.floor(gx - free_delta * dx * inv)) - ihx
+        ify = int(np.floor(gy - free_delta * dy * inv)) - ihy
+        best = 1e30
+        found = False
+        for kx in range(-kernel, kernel + 1):
+            cx = ihx + kx
+            if cx < 0 or (cx >> shift) >= ntx:
+                continue
+            for ky in range(-kernel, kernel + 1):
+                cy = ihy + ky
+                if cy < 0 or (cy >> shift) >= nty:
+                    continue
+                k = table[cy >> shift, cx >> shift]
+                if k < 0:
+                    continue
+                iy = cy & mask
+                ix = cx & mask
+                v = pool[k, iy, ix, VISITS]
+                h = pool[k, iy, ix, HITS]
+                if v <= 0.0 or h <= FULLNESS * v:
+                    continue
+                fx = cx + ifx
+                fy = cy + ify
+                kf = tile_of(table, shift, fx, fy)
+                if kf >= 0:
+                    fv = pool[kf, fy & mask, fx & mask, VISITS]
+                    if fv > 0.0 and pool[kf, fy & mask, fx & mask, HITS] >= FULLNESS * fv:
+                        continue
+                mx = ox + (cx + 0.5) * res + pool[k, iy, ix, SUMX] / h
+                my = oy + (cy + 0.5) * res + pool[k, iy, ix, SUMY] / h
+                d2 = (phx - mx) ** 2 + (phy - my) ** 2
+                if d2 < best:
+                    best = d2
+                    found = True
+        used += 1
+        if found:
+            score += np.exp(-best * inv_sigma)
+            lik -= best * inv_lsigma
+        else:
+            lik += no_hit
+    return score, lik, used
+
+
+@njit(cache=True)
+def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ranges, cosb, sinb,
+           kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik):
+    """GMapping's hill climber from (x0, y0, th0). Returns (x, y, th, score, lik, n_evals)."""
+    cx, cy, cth = x0, y0, th0
+    cur, cur_l, _ = _score_lik(pool, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
+                               ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+    n_ev = 0
+    ev_pose[n_ev, 0] = cx
+    ev_pose[n_ev, 1] = cy
+    ev_pose[n_ev, 2] = cth
+    ev_lik[n_ev] = cur_l
+    n_ev += 1
+    best_score = -1.0
+    ld = lstep
+    ad = astep
+    refinement = 0
+    rounds = 0
+    while True:
+        if best_score >= cur:
+            refinement += 1
+            ld *= 0.5
+            ad *= 0.5
+        best_score = cur
+        bx, by, bth, bl = cx, cy, cth, cur_l
+        for m in range(6):
+            tx, ty, tth = cx, cy, cth
+            if m == 0:
+                tx += ld
+            elif m == 1:
+                tx -= ld
+            elif m == 2:
+                ty -= ld
+            elif m == 3:
+                ty += ld
+            elif m == 4:
+                tth += ad
+            else:
+                tth -= ad
+            sc, lk, _ = _score_lik(pool, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
+                                   ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+            if n_ev < ev_lik.shape[0]:
+                ev_pose[n_ev, 0] = tx
+                ev_pose[n_ev, 1] = ty
+                ev_pose[n_ev, 2] = tth
+                ev_lik[n_ev] = lk
+                n_ev += 1
+            if sc > cur:
+                cur = sc
+                bx, by, bth, bl = tx, ty, tth, lk
+        cx, cy, cth, cur_l = bx, by, bth, bl
+        rounds += 1
+        if not (cur > best_score or refinement < iterations) or rounds >= MAX_ROUNDS:
+            break
+    return cx, cy, cth, cur, cur_l, n_ev
+
+
+@njit(cache=True, parallel=True)
+def _match_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ranges, cosb, sinb,
+               kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, out_pose, out_score,
+               out_lik, out_mean, out_cov, out_nev):
+    n = poses.shape[0]
+    max_ev = 6 * MAX_ROUNDS + 1
+    for p in prange(n):
+        ev_pose = np.empty((max_ev, 3))
+        ev_lik = np.empty(max_ev)
+        x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1],
+                                        poses[p, 2], lo_x, lo_y, lo_th, ranges, cosb, sinb, kernel, sigma,
+                                        lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik)
+        out_pose[p, 0] = x
+        out_pose[p, 1] = y
+        out_pose[p, 2] = th
+        out_score[p] = sc
+        out_lik[p] = lk
+        out_nev[p] = n_ev
+        # Gaussian fit of the likelihood over the evaluated poses (angles relative to the optimum).
+        lmax = ev_lik[0]
+        for j in range(n_ev):
+            lmax = max(lmax, ev_lik[j])
+        wsum = 0.0
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        for j in range(n_ev):
+            w = np.exp(ev_lik[j] - lmax)
+            wsum += w
+            m0 += w * ev_pose[j, 0]
+            m1 += w * ev_pose[j, 1]
+            m2 += w * (ev_pose[j, 2] - th)
+        m0 /= wsum
+        m1 /= wsum
+        m2 /= wsum
+        out_mean[p, 0] = m0
+        out_mean[p, 1] = m1
+        out_mean[p, 2] = th + m2
+        for a in range(3):
+            for b in range(3):
+                out_cov[p, a, b] = 0.0
+        for j in range(n_ev):
+            w = np.exp(ev_lik[j] - lmax) / wsum
+            d0 = ev_pose[j, 0] - m0
+            d1 = ev_pose[j, 1] - m1
+            d2 = ev_pose[j, 2] - th - m2
+            out_cov[p, 0, 0] += w * d0 * d0
+            out_cov[p, 0, 1] += w * d0 * d1
+            out_cov[p, 0, 2] += w * d0 * d2
+            out_cov[p, 1, 1] += w * d1 * d1
+            out_cov[p, 1, 2] += w * d1 * d2
+            out_cov[p, 2, 2] += w * d2 * d2
+        out_cov[p, 1, 0] = out_cov[p, 0, 1]
+        out_cov[p, 2, 0] = out_cov[p, 0, 2]
+        out_cov[p, 2, 1] = out_cov[p, 1, 2]
+
+
+@njit(cache=True, parallel=True)
+def _lik_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ranges, cosb, sinb,
+             kernel, sigma, lsigma, null_l, step, out_score, out_lik):
+    for p in prange(poses.shape[0]):
+        sc, lk, _ = _score_lik(pool, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
+                               lo_x, lo_y, lo_th, ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+        out_score[p] = sc
+        out_lik[p] = lk
+
+
+def _check_poses(grids, poses: np.ndarray) -> None:
+    if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] != grids.tables.shape[0]:
+        raise ValueError(f"matcher: need one (3,) pose per map: {grids.tables.shape[0]} maps, poses {poses.shape}")
+    if not np.isfinite(poses).all():
+        raise ValueError("matcher: poses must be finite")
+
+
+class MatchResult:
+    """Per-particle results of one matching pass (arrays over particles)."""
+
+    def __init__(self, n: int) -> None:
+        self.poses = np.empty((n, 3))
+        self.score = np.empty(n)
+        self.log_lik = np.empty(n)
+        self.mean = np.empty((n, 3))
+        self.cov = np.empty((n, 3, 3))
+        self.n_evals = np.empty(n, dtype=np.int64)
+
+
+class ScanMatcher:
+    """Scan matching and likelihood of a scan against each particle's map.
+
+    Args:
+        config: matcher parameters.
+        grid_config: for the resolution (used only for checks).
+    """
+
+    def __init__(self, config: MatcherConfig, grid_config: GridConfig | None = None) -> None:
+        self.config = config
+
+    def _beams(self, ranges, cosb, sinb):
+        # The matcher uses only returns within the usable range (GMapping's m_usableRange).
+        keep = ranges < self.config.max_urange_m
+        return (np.ascontiguousarray(ranges[keep], dtype=np.float64),
+                np.ascontiguousarray(cosb[keep], dtype=np.float64),
+                np.ascontiguousarray(sinb[keep], dtype=np.float64))
+
+    def match(self, grids, poses: np.ndarray, ranges: np.ndarray, cosb: np.ndarray, sinb: np.ndarray,
+              laser_offset=(0.0, 0.0, 0.0)) -> MatchResult:
+        """Hill-climb every particle's pose in its own map.
+
+        Args:
+            grids: the TiledGrids holding every particle's map.
+            poses: (N, 3) start poses (motion-model samples).
+            ranges, cosb, sinb: real returns of the scan and their beam directions.
+            laser_offset: laser pose in the robot frame.
+        Returns:
+            MatchResult with the optimum, its score and log-likelihood, and the Gaussian fit.
+        """
+        c = self.config
+        _check_poses(grids, poses)
+        r, cb, sb = self._beams(ranges, cosb, sinb)
+        n = poses.shape[0]
+        res = MatchResult(n)
+        _match_all(grids.pool, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
+                   grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), r, cb, sb,
+                   c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, c.lskip + 1, c.lstep, c.astep,
+                   c.iterations, res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals)
+        res.poses[:, 2] = (res.poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        res.mean[:, 2] = (res.mean[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        return res
+
+    def likelihood(self, grids, poses: np.ndarray, ranges: np.ndarray, cosb: np.ndarray, sinb: np.ndarray,
+                   laser_offset=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+        """(score, log-likelihood) of the scan at each particle's pose, no search."""
+        c = self.config
+        _check_poses(grids, poses)
+        r, cb, sb = self._beams(ranges, cosb, sinb)
+        n = poses.shape[0]
+        score = np.empty(n)
+        lik = np.empty(n)
+        _lik_all(grids.pool, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
+                 grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), r, cb, sb,
+                 c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, c.lskip + 1, score, lik)
+        return score, lik

@@ -1,0 +1,249 @@
+"""GMapping-class Rao-Blackwellized particle filter on occupancy grids.
+
+One update per laser reading (Grisetti, Stachniss, Burgard 2007; OpenSLAM GMapping):
+1. every particle is moved by the odometry increment through the noisy motion
+   model (`cslam.motion`), at every reading;
+2. when the robot has travelled `linear_update` m, turned `angular_update` rad, or
+   `temporal_update` s have passed (or on the first reading), the scan is processed:
+   each particle's pose is refined by the scan matcher in its own map (improved
+   proposal: the optimum, or a sample from the Gaussian fitted around it), a match
+   scoring below `min_score` keeps the motion-model pose; the particle's log weight
+   grows by the observation log-likelihood at its pose;
+3. weights are normalised with GMapping's smoothing gain 1 / (ogain * N); when
+   N_eff < resample_threshold * N the particles are drawn again (low variance) and
+   the weights reset;
+4. the scan is integrated into every surviving particle's map.
+
+State lives in arrays over particles, not in particle objects:
+- `poses` (N, 3), `log_weights` (N,) since the last resampling, `weight_sums` (N,)
+  accumulated over the whole run (the best particle is the one with the largest);
+- maps: `cslam.grid.TiledGrids`, tiles shared between particles by reference and
+  copied on write, so resampling copies tile tables, never maps;
+- trajectories: a tree of scan nodes (parent index, pose, reading index), one node
+  per particle per processed scan; a particle holds only the index of its newest
+  node, resampling copies that index, and any particle's path is recovered by
+  walking parents to the root.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cslam.config import SlamConfig, get_grid, get_matcher, get_motion_model
+from cslam.errors import InputError
+from cslam.grid import returns_of
+from cslam.maps import OccupancyMap
+from cslam.motion import compose, relative, wrap
+from cslam.resample import low_variance_resample, neff, normalize_log_weights
+from cslam.scan import ScanSpec
+
+
+class Rbpf:
+    """The filter for one robot.
+
+    Args:
+        spec: beam geometry of the laser.
+        config: all parameters (validated here).
+        rng: the filter's generator (motion noise, proposal, resampling); a seed is accepted.
+        initial_pose: pose of the first reading in the map frame.
+    """
+
+    def __init__(self, spec: ScanSpec, config: SlamConfig, rng: np.random.Generator | int | None = None,
+                 initial_pose=(0.0, 0.0, 0.0)) -> None:
+        self.spec = spec
+        self.config = config.validate()
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        n = config.filter.particles
+        self.n = n
+        self.poses = np.tile(np.asarray(initial_pose, dtype=np.float64), (n, 1))
+        self.log_weights = np.zeros(n)
+        self.weight_sums = np.zeros(n)
+        self.grids = get_grid(config, n, centre_xy=tuple(np.asarray(initial_pose, dtype=np.float64)[:2]))
+        self.motion = get_motion_model(config, self.rng)
+        self.matcher = get_matcher(config)
+        self._laser_offset = np.asarray(spec.laser_offset, dtype=np.float64)
+        # Trajectory tree.
+        self._node_parent = np.empty(1024, dtype=np.int64)
+        self._node_pose = np.empty((1024, 3))
+        self._node_reading = np.empty(1024, dtype=np.int64)
+        self._n_nodes = 0
+        self.node_of = np.full(n, -1, dtype=np.int64)
+        self._reading_t: list[float] = []
+        # Update triggers.
+        self._odom_last: np.ndarray | None = None
+        self._lin = 0.0
+        self._ang = 0.0
+        self._last_update_t = -np.inf
+        self.n_readings = 0
+        self.n_processed = 0
+        self.n_resamples = 0
+        self.n_match_refused = 0
+        self.last_neff = float(n)
+
+    # ---- the update -------------------------------------------------------------------
+    def update(self, odom_pose, ranges_m, t: float) -> bool:
+        """Feed one laser reading with its odometry pose.
+
+        Args:
+            odom_pose: (3,) odometry pose at the reading.
+            ranges_m: (n_beams,) ranges; no-returns (0, NaN, inf, out of range) allowed.
+            t: time stamp, s.
+        Returns:
+            True if the reading was processed (matched and integrated), False if only
+            the motion was applied (update thresholds not reached).
+        Raises:
+            InputError: wrong scan length or a non-finite odometry pose.
+        """
+        odom = np.asarray(odom_pose, dtype=np.float64).reshape(-1)
+        if odom.shape != (3,) or not np.isfinite(odom).all():
+            raise InputError(f"Rbpf.update: odom_pose must be 3 finite numbers, got {odom_pose!r}")
+        if not np.isfinite(t):
+            raise InputError(f"Rbpf.update: time stamp t must be finite, got {t!r}")
+        try:
+            ranges = self.spec.check(ranges_m)
+        except ValueError as exc:
+            raise InputError(f"Rbpf.update: {exc}") from None
+        fc = self.config.filter
+        first = self._odom_last is None
+        if not first:
+            self.poses = self.motion.sample(self.poses, self._odom_last, odom)
+            move = relative(self._odom_last, odom)
+            self._lin += float(np.hypot(move[0], move[1]))
+            self._ang += float(abs(move[2]))
+        self._odom_last = odom
+        reading = self.n_readings
+        self.n_readings += 1
+        self._reading_t.append(float(t))
+        trigger = (
+            first
+            or self._lin >= fc.linear_update
+            or self._ang >= fc.angular_update
+            or (fc.temporal_update >= 0 and t - self._last_update_t > fc.temporal_update)
+        )
+        if not trigger:
+            return False
+        r, cb, sb = returns_of(self.spec, ranges)
+        if self.n_processed == 0:
+            self.grids.integrate(self._laser_poses(self.poses[:1]), r, cb, sb,
+                                 self.config.matcher.max_urange_m, np.array([0]))
+            self.grids.share_all_from(0)
+        else:
+            self._correct(r, cb, sb)
+            self._maybe_resample()
+            self.grids.integrate(self._laser_poses(self.poses), r, cb, sb, self.config.matcher.max_urange_m)
+        self._add_nodes(reading)
+        self._lin = 0.0
+        self._ang = 0.0
+        self._last_update_t = float(t)
+        self.n_processed += 1
+        return True
+
+    def _laser_poses(self, poses: np.ndarray) -> np.ndarray:
+        return compose(poses, self._laser_offset[None, :])
+
+    def _correct(self, r, cb, sb) -> None:
+        mc = self.config.matcher
+        off = self.spec.laser_offset
+        res = self.matcher.match(self.grids, self.poses, r, cb, sb, off)
+        ok = res.score > mc.min_score
+        self.n_match_refused += int((~ok).sum())
+        new = self.poses.copy()
+        if mc.proposal == "gaussian":
+            # Sample from the Gaussian fitted to the likelihood around the optimum; a
+            # small floor keeps it proper when the likelihood is sharply peaked.
+            chol = np.linalg.cholesky(res.cov + np.diag([1e-6, 1e-6, 1e-7])[None])
+            z = self.rng.standard_normal((self.n, 3))
+            sampled = res.mean + np.einsum("nij,nj->ni", chol, z)
+            new[ok] = sampled[ok]
+            new[:, 2] = wrap(new[:, 2])
+        else:
+            new[ok] = res.poses[ok]
+        self.poses = new
+        # The climber already has the likelihood at its optimum; evaluate only the rest.
+        lik = res.log_lik.copy()
+        redo = ~ok if mc.proposal == "optimum" else np.ones(self.n, dtype=bool)
+        if redo.any():
+            sub = np.nonzero(redo)[0]
+            _, lik_sub = self.matcher.likelihood(self.grids.subset(sub), self.poses[sub], r, cb, sb, off)
+            lik[sub] = lik_sub
+        self.log_weights += lik
+        self.weight_sums += lik
+
+    def _maybe_resample(self) -> None:
+        gain = 1.0 / (self.config.matcher.ogain * self.n)
+        w = normalize_log_weights(self.log_weights, gain)
+        self.last_neff = neff(w)
+        if self.last_neff < self.config.filter.resample_threshold * self.n:
+            idx = low_variance_resample(w, self.rng)
+            self.poses = self.poses[idx]
+            self.weight_sums = self.weight_sums[idx]
+            self.node_of = self.node_of[idx]
+            self.grids.resample(idx)
+            self.log_weights = np.zeros(self.n)
+            self.n_resamples += 1
+
+    def _add_nodes(self, reading: int) -> None:
+        need = self._n_nodes + self.n
+        if need > self._node_parent.size:
+            cap = max(2 * self._node_parent.size, need)
+            self._node_parent = np.resize(self._node_parent, cap)
+            self._node_reading = np.resize(self._node_reading, cap)
+            self._node_pose = np.resize(self._node_pose, (cap, 3))
+        sl = slice(self._n_nodes, need)
+        self._node_parent[sl] = self.node_of
+        self._node_pose[sl] = self.poses
+        self._node_reading[sl] = reading
+        self.node_of = np.arange(self._n_nodes, need, dtype=np.int64)
+        self._n_nodes = need
+
+    # ---- results ------------------------------------------------------------------
+    @property
+    def best_particle(self) -> int:
+        """Index of the particle with the largest accumulated log-likelihood."""
+        return int(np.argmax(self.weight_sums))
+
+    def weights(self) -> np.ndarray:
+        """Normalised (smoothed) weights of the particles."""
+        return normalize_log_weights(self.log_weights, 1.0 / (self.config.matcher.ogain * self.n))
+
+    def pose(self) -> np.ndarray:
+        """Current pose of the best particle (3,)."""
+        return self.poses[self.best_particle].copy()
+
+    @property
+    def uncertainty(self) -> np.ndarray:
+        """Weighted covariance (3, 3) of the particle poses (yaw relative to the best)."""
+        w = self.weights()
+        d = self.poses - self.pose()[None, :]
+        d[:, 2] = wrap(d[:, 2])
+        mean = w @ d
+        dc = d - mean
+        return (dc * w[:, None]).T @ dc
+
+    def best_map(self) -> OccupancyMap:
+        """Map of the best particle."""
+        return self.grids.to_map(self.best_particle)
+
+    def trajectory_of(self, particle: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(reading indices, times, poses (K, 3)) of one particle's processed scans, oldest first."""
+        chain = []
+        node = int(self.node_of[particle])
+        while node >= 0:
+            chain.append(node)
+            node = int(self._node_parent[node])
+        chain = np.array(chain[::-1], dtype=np.int64)
+        if chain.size == 0:
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
+        readings = self._node_reading[chain]
+        t = np.asarray(self._reading_t)[readings]
+        return readings, t, self._node_pose[chain].copy()
+
+    def best_trajectory(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t (K,), poses (K, 3)) of the best particle at its processed scans."""
+        _, t, poses = self.trajectory_of(self.best_particle)
+        return t, poses
+
+    def memory_bytes(self) -> int:
+        """Bytes held by maps (tiles in use, tables) and the trajectory tree."""
+        tree = self._node_parent.nbytes + self._node_pose.nbytes + self._node_reading.nbytes
+        return self.grids.memory_bytes() + tree

@@ -1,0 +1,103 @@
+"""Run the RBPF over a recorded log and write map, trajectory, picture and metrics.
+
+The trajectory has one pose per laser reading of the input, with the input's
+timestamps: a processed reading gets the best particle's pose at that scan (from
+its ancestry, so poses that resampling later corrected are the corrected ones);
+any other reading gets the pose of the last processed scan before it composed
+with the odometry since.
+"""
+
+from __future__ import annotations
+
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cslam.config import SlamConfig
+from cslam.motion import compose, relative
+from cslam.rbpf import Rbpf
+
+
+def per_reading_poses(readings_processed: np.ndarray, poses_processed: np.ndarray,
+                      odom: np.ndarray) -> np.ndarray:
+    """Pose at every reading: processed ones as given, the rest extrapolated with odometry.
+
+    Args:
+        readings_processed: (K,) increasing indices of the processed readings (first is 0).
+        poses_processed: (K, 3) filter poses at them.
+        odom: (N, 3) odometry pose at every reading.
+    Returns:
+        (N, 3) poses.
+    """
+    n = odom.shape[0]
+    last = np.searchsorted(readings_processed, np.arange(n), side="right") - 1
+    last = np.clip(last, 0, None)
+    anchor = readings_processed[last]
+    return compose(poses_processed[last], relative(odom[anchor], odom))
+
+
+def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: bool = True) -> dict:
+    """Feed every reading to a new Rbpf.
+
+    Args:
+        readings: sequence with `.t`, `.ranges_m`, `.odom_pose`.
+        spec: the log's ScanSpec.
+        config: filter parameters.
+        seed: seed of the filter's generator.
+        progress: tqdm bar on stderr.
+    Returns:
+        dict with the filter (`rbpf`), `t` (N,), `poses` (N, 3) and timing figures.
+    """
+    from tqdm import tqdm
+
+    if len(readings) == 0:
+        raise ValueError("slam-log: the log holds no laser readings")
+    f = Rbpf(spec, config, np.random.default_rng(seed), initial_pose=(0.0, 0.0, 0.0))
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    for r in tqdm(readings, desc="slam", unit="scan", disable=not progress, file=sys.stderr, mininterval=1.0):
+        f.update(r.odom_pose, r.ranges_m, r.t)
+    wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
+    idx, _, poses_k = f.trajectory_of(f.best_particle)
+    odom = np.array([r.odom_pose for r in readings], dtype=np.float64)
+    poses = per_reading_poses(idx, poses_k, odom)
+    return {
+        "rbpf": f,
+        "t": np.array([r.t for r in readings], dtype=np.float64),
+        "poses": poses,
+        "wall_s": wall,
+        "cpu_s": cpu,
+    }
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process in MB (Linux reports kB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def save_png(path: Path, occ_map, poses: np.ndarray) -> None:
+    """The map (unknown grey, free white, occupied black) with the path in red."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tri = occ_map.trinary()
+    img = np.full(tri.shape, 0.8)
+    img[tri == 0] = 1.0
+    img[tri == 100] = 0.0
+    ny, nx = tri.shape
+    ox, oy = occ_map.origin_xy
+    res = occ_map.resolution_m
+    fig, ax = plt.subplots(figsize=(8, 8 * ny / max(nx, 1) + 0.5), dpi=120)
+    ax.imshow(img, cmap="gray", vmin=0, vmax=1, origin="lower", extent=(ox, ox + nx * res, oy, oy + ny * res))
+    ax.plot(poses[:, 0], poses[:, 1], "r-", lw=0.6)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

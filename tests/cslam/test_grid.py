@@ -1,0 +1,92 @@
+"""Occupancy grid: ray integration, no-returns, growth, copy-on-write sharing."""
+
+import numpy as np
+import pytest
+
+from cslam.config import GridConfig
+from cslam.grid import HITS, VISITS, TiledGrids, returns_of
+from cslam.scan import ScanSpec
+
+RES = 0.05
+
+
+def _one_beam_grid(range_m, n_particles=1, size_m=4.0):
+    spec = ScanSpec(np.array([0.0]), 0.1, 5.0)
+    g = TiledGrids(GridConfig(resolution_m=RES, initial_size_m=size_m), n_particles)
+    r, c, s = returns_of(spec, np.array([range_m]))
+    # The laser sits in the centre of a cell, beam along +x.
+    x0 = g.origin[0] + 40.5 * RES
+    y0 = g.origin[1] + 40.5 * RES
+    g.integrate(np.array([[x0, y0, 0.0]]), r, c, s, max_urange_m=4.0, particles=np.array([0]))
+    return g, x0, y0
+
+
+def test_ray_marks_end_cell_occupied_and_cells_before_free():
+    g, x0, y0 = _one_beam_grid(1.0)
+    ch = g.channels(0)
+    iy = int(np.floor((y0 - g.origin[1]) / RES))
+    ix0 = int(np.floor((x0 - g.origin[0]) / RES))
+    ix1 = int(np.floor((x0 + 1.0 - g.origin[0]) / RES))
+    assert ix1 - ix0 == 20
+    assert ch[HITS, iy, ix1] == 1 and ch[VISITS, iy, ix1] == 1  # end cell: one hit in one visit
+    assert np.all(ch[VISITS, iy, ix0:ix1] == 1) and np.all(ch[HITS, iy, ix0:ix1] == 0)  # free before it
+    assert ch[VISITS, iy, ix1 + 1 :].sum() == 0  # nothing beyond
+    assert ch[VISITS].sum() == 21  # and nothing off the ray
+    occ = g.to_map(0, crop=False)
+    assert occ.occupied()[iy, ix1] and occ.free()[iy, ix1 - 1] and not occ.known()[iy, ix1 + 1]
+
+
+def test_end_point_mean_is_kept_inside_the_cell():
+    g, x0, y0 = _one_beam_grid(1.013)
+    ch = g.channels(0)
+    iy, ix = np.nonzero(ch[HITS])
+    centre_x = g.origin[0] + (ix[0] + 0.5) * RES
+    assert abs(centre_x + ch[2, iy[0], ix[0]] - (x0 + 1.013)) < 1e-5
+
+
+@pytest.mark.parametrize("bad", [0.0, np.nan, np.inf, -1.0, 5.0, 7.0, 0.05])
+def test_no_returns_clear_and_mark_nothing(bad):
+    g, _, _ = _one_beam_grid(bad)
+    assert g.channels(0)[VISITS].sum() == 0
+    assert g.unique_tiles() == 0
+
+
+def test_return_beyond_usable_range_clears_up_to_it_and_marks_nothing():
+    spec = ScanSpec(np.array([0.0]), 0.1, 10.0)
+    g = TiledGrids(GridConfig(resolution_m=RES, initial_size_m=4.0), 1)
+    r, c, s = returns_of(spec, np.array([6.0]))
+    g.integrate(np.array([[0.0125, 0.0125, 0.0]]), r, c, s, max_urange_m=3.0)
+    ch = g.channels(0)
+    assert ch[HITS].sum() == 0
+    assert ch[VISITS].sum() == 60  # 3.0 m / 0.05 m cells, end cell excluded
+
+
+def test_grid_grows_when_the_robot_leaves_it():
+    spec = ScanSpec(np.array([0.0]), 0.1, 50.0)
+    g = TiledGrids(GridConfig(resolution_m=RES, initial_size_m=3.2), 1)
+    before = g.shape_cells
+    r, c, s = returns_of(spec, np.array([10.0]))
+    g.integrate(np.array([[0.0, 0.0, np.pi]]), r, c, s, max_urange_m=40.0)
+    assert g.shape_cells[1] > before[1]
+    pts = g.to_map(0).occupied_points()
+    assert pts.shape == (1, 2) and abs(pts[0, 0] + 10.0) < RES and abs(pts[0, 1]) < RES
+
+
+def test_resampled_particles_share_tiles_and_copy_only_on_write():
+    g, x0, y0 = _one_beam_grid(1.0, n_particles=1)
+    g2 = TiledGrids(GridConfig(resolution_m=RES, initial_size_m=4.0), 3)
+    spec = ScanSpec(np.array([0.0, np.pi / 2]), 0.1, 5.0)
+    r, c, s = returns_of(spec, np.array([1.0, 1.0]))
+    g2.integrate(np.array([[0.0, 0.0, 0.0]]), r, c, s, 4.0, particles=np.array([0]))
+    g2.share_all_from(0)
+    shared = g2.unique_tiles()
+    assert shared >= 1 and np.all(g2.refcount[g2.tables[0][g2.tables[0] >= 0]] == 3)
+    # Particle 2 writes: only the tiles it touches are duplicated, the others keep the original.
+    r1, c1, s1 = returns_of(spec, np.array([0.5, np.nan]))
+    g2.integrate(np.array([[0.0, 0.0, 0.0]]), r1, c1, s1, 4.0, particles=np.array([2]))
+    assert shared < g2.unique_tiles() <= 2 * shared
+    assert np.array_equal(g2.channels(0), g2.channels(1))
+    assert g2.channels(2)[HITS].sum() == g2.channels(0)[HITS].sum() + 1
+    g2.resample(np.array([2, 2, 2]))
+    assert np.array_equal(g2.channels(0), g2.channels(2))
+    assert g2.unique_tiles() == shared  # the original tiles went back to the free list

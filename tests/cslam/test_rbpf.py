@@ -1,0 +1,205 @@
+"""RBPF end to end: a synthetic room (known truth), a real CARMEN slice, config, determinism."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cslam.bench_rbpf import room_segments, square_route, synthetic_log
+from cslam.config import PROFILES, SlamConfig, config_from_dict, get_profile, load_config
+from cslam.errors import InputError
+from cslam.rbpf import Rbpf
+from cslam.scan import ScanSpec
+from cslam.slam_log import per_reading_poses
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+ROOM = (8.0, 6.0)
+
+
+def _seg_distance(points: np.ndarray, segs: np.ndarray) -> np.ndarray:
+    a, b = segs[:, :2], segs[:, 2:]
+    ab = b - a
+    ap = points[:, None, :] - a[None]
+    u = np.clip((ap * ab[None]).sum(-1) / (ab * ab).sum(-1)[None], 0, 1)
+    d = ap - u[..., None] * ab[None]
+    return np.sqrt((d * d).sum(-1)).min(1)
+
+
+@pytest.fixture(scope="module")
+def room_log():
+    spec = ScanSpec.lds01()
+    rng = np.random.default_rng(11)
+    return spec, synthetic_log(spec, room_segments(*ROOM), square_route(*ROOM), rng, range_std_m=0.01,
+                               odom_scale_err=0.03, odom_yaw_drift_rad_per_m=0.02)
+
+
+def _run(spec, log, seed, particles=30, n=None, resample_threshold=0.5):
+    t, true, odom, ranges = log
+    n = len(t) if n is None else n
+    cfg = get_profile("turtlebot3").with_particles(particles)
+    cfg = replace(cfg, filter=replace(cfg.filter, resample_threshold=resample_threshold))
+    f = Rbpf(spec, cfg, seed, initial_pose=true[0])
+    flags = [f.update(odom[k], ranges[k], t[k]) for k in range(n)]
+    return f, np.array(flags)
+
+
+def test_synthetic_room_trajectory_and_map_error(room_log):
+    spec, log = room_log
+    t, true, odom, ranges = log
+    f, flags = _run(spec, log, seed=0, particles=20)
+    assert flags[0] and 0 < flags.sum() < len(flags)
+    idx, _, poses_k = f.trajectory_of(f.best_particle)
+    assert np.array_equal(idx, np.nonzero(flags)[0])  # one node per processed reading
+    # Odometry in the truth's frame, for the comparison and the per-reading poses.
+    from cslam.motion import compose, relative
+
+    odom_w = compose(true[0], relative(odom[0], odom))
+    poses = per_reading_poses(idx, poses_k, odom_w)
+    ate = np.sqrt(np.mean(np.sum((poses[:, :2] - true[:, :2]) ** 2, 1)))
+    ate_odom = np.sqrt(np.mean(np.sum((odom_w[:, :2] - true[:, :2]) ** 2, 1)))
+    # Measured (20 particles, seed 0, shipped turtlebot3 profile): ATE 0.065 m against
+    # 0.73 m for odometry alone; map 0.040 m mean, 0.075 m 95th percentile.
+    assert ate < 0.08, ate
+    assert ate < 0.15 * ate_odom, (ate, ate_odom)
+    occ = f.best_map().occupied_points()
+    d = _seg_distance(occ, room_segments(*ROOM))
+    assert occ.shape[0] > 300
+    assert d.mean() < 0.05 and np.percentile(d, 95) < 0.1, (d.mean(), np.percentile(d, 95))
+
+
+def test_same_seed_same_result_other_seed_differs(room_log):
+    spec, log = room_log
+    a, _ = _run(spec, log, seed=3, particles=10, n=120)
+    b, _ = _run(spec, log, seed=3, particles=10, n=120)
+    c, _ = _run(spec, log, seed=4, particles=10, n=120)
+    assert np.array_equal(a.poses, b.poses) and np.array_equal(a.log_weights, b.log_weights)
+    assert np.array_equal(a.best_map().log_odds, b.best_map().log_odds)
+    assert not np.array_equal(a.poses, c.poses)
+
+
+def test_update_triggers_and_bad_input():
+    spec = ScanSpec.lds01()
+    cfg = replace(get_profile("turtlebot3"), filter=replace(get_profile("turtlebot3").filter, particles=5,
+                                                             temporal_update=-1.0))
+    f = Rbpf(spec, cfg, 0)
+    scan = np.full(360, 2.0)
+    assert f.update([0, 0, 0], scan, 0.0)  # the first reading is always processed
+    assert not f.update([0.5, 0, 0], scan, 0.1)
+    assert f.update([1.01, 0, 0], scan, 0.2)  # linearUpdate 1.0 reached
+    assert not f.update([1.01, 0, 0.1], scan, 0.3)
+    assert f.update([1.01, 0, 0.25], scan, 0.4)  # angularUpdate 0.2 reached
+    assert f.n_processed == 3 and f.n_readings == 5
+    with pytest.raises(InputError, match="odom_pose"):
+        f.update([np.nan, 0, 0], scan, 0.5)
+    with pytest.raises(InputError, match="shape"):
+        f.update([0, 0, 0], np.ones(359), 0.5)
+    assert f.uncertainty.shape == (3, 3) and np.all(np.linalg.eigvalsh(f.uncertainty) > -1e-12)
+
+
+def test_resampling_shares_maps_instead_of_copying():
+    # A 24 m corridor: a 3.5 m scan touches a small part of each map, the rest is shared.
+    spec = ScanSpec.lds01()
+    room = (24.0, 5.0)
+    log = synthetic_log(spec, room_segments(*room), square_route(*room, margin_m=1.5), np.random.default_rng(2),
+                        step_m=0.1, range_std_m=0.01)
+    # Threshold 1.0: resample at every processed scan, the worst case for map copies.
+    f, _ = _run(spec, log, seed=0, particles=20, resample_threshold=1.0)
+    assert f.n_resamples >= 20
+    tiles_per_map = (f.grids.tables >= 0).sum(axis=(1, 2))
+    assert tiles_per_map.min() >= 50
+    # Each particle owns only the ~20 tiles its latest scan touched (measured 792 of 2396 at 40 particles).
+    assert f.grids.unique_tiles() < 0.4 * tiles_per_map.sum()
+    # Copying every particle from one: no tile is copied, the others' tiles are freed.
+    f.grids.resample(np.zeros(20, dtype=int))
+    assert f.grids.unique_tiles() == tiles_per_map[0]
+
+
+def test_real_carmen_slice_through_slam_log_command(tmp_path):
+    clf = DATA / "aces_head300.clf"
+    rel = DATA / "aces_head300.relations"
+    if not clf.exists() or not rel.exists():
+        pytest.skip(f"{clf} not present")
+    import json
+
+    from cslam.cli import main
+    from cslam.io.mapserver import load_map
+    from cslam.io.tum import read_tum
+
+    out = tmp_path / "run"
+    rc = main(["slam-log", str(clf), "--particles", "30", "--relations", str(rel), "--out", str(out), "--no-progress"])
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scans_read"] == 300 and 0 < m["scans_processed"] < 300
+    assert m["ms_per_processed_scan"] > 0 and m["peak_rss_mb"] > 0
+    err = m["relations"]
+    assert err["n_relations"] == 31
+    # Measured 0.048 +/- 0.040 m, 2.2 deg (seed 0); raw odometry gives more than this bound.
+    assert err["trans_err_mean_m"] < 0.08 and err["rot_err_mean_deg"] < 3.5, err
+    t, poses = read_tum(out / "trajectory.tum")
+    assert t.shape == (300,) and np.all(np.isfinite(poses))
+    grid = load_map(out / "map.yaml")
+    assert grid.occupied().sum() > 500 and (out / "map.png").stat().st_size > 1000
+    # Bad config: one clear error naming the field, exit status 2.
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("filter: {particles: 0}\n")
+    assert main(["slam-log", str(clf), "--config", str(bad), "--out", str(out)]) == 2
+
+
+@pytest.mark.slow
+def test_whole_aces_relation_error_target():
+    clf = Path("/work/shared/datasets/aces/aces.clf")
+    if not clf.exists():
+        pytest.skip(f"{clf} not present")
+    from cslam.io.logs import read_log
+    from cslam.relations import load_relations, relation_error
+    from cslam.slam_log import run_filter
+
+    log = read_log(clf)
+    run = run_filter(log.readings, log.spec, get_profile("sick"), seed=0, progress=False)
+    err = relation_error(run["t"], run["poses"], load_relations(clf.with_suffix(".relations")))
+    assert err["trans_err_mean_m"] <= 0.06, err
+
+
+# ---- configuration -------------------------------------------------------------------------
+def test_profiles_carry_the_shipped_values():
+    tb3 = get_profile("turtlebot3")
+    assert (tb3.filter.particles, tb3.grid.resolution_m, tb3.matcher.max_urange_m) == (100, 0.05, 3.0)
+    assert (tb3.filter.linear_update, tb3.filter.angular_update) == (1.0, 0.2)
+    sick = get_profile("sick")
+    assert (sick.filter.particles, sick.filter.linear_update, sick.filter.angular_update) == (30, 1.0, 0.5)
+    assert (sick.motion.srr, sick.motion.srt, sick.motion.str, sick.motion.stt) == (0.1, 0.2, 0.1, 0.2)
+    for cfg in PROFILES.values():
+        assert isinstance(cfg.validate(), SlamConfig)
+
+
+def test_yaml_overrides_and_rejects(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("profile: turtlebot3\nfilter: {particles: 7}\nmatcher: {lskip: 1}\n")
+    cfg = load_config(p)
+    assert cfg.filter.particles == 7 and cfg.matcher.lskip == 1 and cfg.matcher.max_urange_m == 3.0
+    for text, field in [
+        ("filter: {particles: 0}", "filter.particles"),
+        ("grid: {resolution_m: -0.05}", "grid.resolution_m"),
+        ("filter: {particle: 3}", "filter.particle"),
+        ("motion: {srr: fast}", "motion.srr"),
+        ("mapper: {}", "mapper"),
+    ]:
+        p.write_text(text)
+        with pytest.raises(InputError, match=field.replace(".", r"\.")) as exc:
+            load_config(p)
+        assert str(p) in str(exc.value)
+    with pytest.raises(InputError, match="profile"):
+        config_from_dict({"profile": "nope"})
+
+
+def test_gaussian_proposal_tracks_the_robot(room_log):
+    spec, (t, true, odom, ranges) = room_log
+    cfg = get_profile("turtlebot3").with_particles(10)
+    cfg = replace(cfg, matcher=replace(cfg.matcher, proposal="gaussian"))
+    f = Rbpf(spec, cfg, 0, initial_pose=true[0])
+    for k in range(150):
+        f.update(odom[k], ranges[k], t[k])
+    idx, _, poses = f.trajectory_of(f.best_particle)
+    err = np.hypot(*(poses[:, :2] - true[idx, :2]).T)
+    assert np.all(np.isfinite(poses)) and err.max() < 0.1, err.max()
