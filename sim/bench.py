@@ -235,7 +235,8 @@ def bench_compare(num_robots_list: Sequence[int] = (1, 2, 4, 8), sim_seconds: fl
     of each.
 
     Returns:
-        {"clock": clock, "dynamic": {n: {...}}, "kinematic": {n: {...}}} with, per
+        {"clock": clock, "dynamic": {n: {...}}, "kinematic": {n: {...}},
+        "kinematic_variants": `bench_kinematic_variants`} with, per
         robot count, `env_rtf` and `bare_rtf` (sim s per wall or CPU s) and
         `env_time_over_bare` (the env's time for the same work over the bare
         loop's; 1.0 = no overhead, the target is <= 1.3).
@@ -253,4 +254,31 @@ def bench_compare(num_robots_list: Sequence[int] = (1, 2, 4, 8), sim_seconds: fl
                                                            clock=clock, ray_batches=rb)[n])
             result[mode][str(n)] = {"env_rtf": env_best, "bare_rtf": bare_best,
                                     "env_time_over_bare": bare_best / env_best}
+    result["kinematic_variants"] = bench_kinematic_variants(num_robots_list, sim_seconds, world=world,
+                                                            repeats=repeats, clock=clock)
     return result
+
+
+#: Kinematic-mode settings `bench_kinematic_variants` measures (name -> env cfg).
+KINEMATIC_VARIANTS: dict[str, dict] = {
+    "2d_default": {},  # 2-D caster, 4 substeps = 4 beam slices
+    "bullet_rays": {"kinematic_raycast": "bullet"},  # rayTestBatch instead (the previous fast mode)
+    "2d_1substep_4slices": {"kinematic_substeps": 1, "ray_batches": 4},  # one collision check per turn
+    "2d_noise_free": {"noise": False},  # without the LDS-01 noise model
+}
+
+
+def bench_kinematic_variants(num_robots_list: Sequence[int] = (1, 2, 4, 8), sim_seconds: float = 10.0, *,
+                             world: str = "lab", repeats: int = 2, clock: str = "wall") -> dict:
+    """Real-time factors of the kinematic mode under `KINEMATIC_VARIANTS`, measured in one run.
+
+    Returns:
+        {variant: {str(num_robots): sim s per wall (or CPU) s}} (best of `repeats`).
+    """
+    out: dict = {}
+    for name, cfg in KINEMATIC_VARIANTS.items():
+        out[name] = {}
+        for n in num_robots_list:
+            out[name][str(n)] = max(bench_env((n,), sim_seconds, kinematic=True, world=world, clock=clock, **cfg)[n]
+                                    for _ in range(max(1, repeats)))
+    return out

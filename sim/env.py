@@ -16,10 +16,26 @@ share one pose; at 12 slices a beam's pose is at most 8 ms off).
 `kinematic=True` is the fast mode for sweeps: no dynamics; each robot's
 acceleration-limited diff-drive command is integrated exactly and the body is
 placed with resetBasePositionAndOrientation, in `kinematic_substeps` steps per
-turn (4 by default, so motion distortion is approximated by 4 beam slices).
-It gives up wheel slip from contact dynamics and physical reaction to
-collisions (bodies may interpenetrate; collisions are still detected and
-reported); the sensor, its noise and the odometry noise are the same.
+turn (4 by default, so motion distortion is approximated by 4 beam slices;
+the arc is exact at any substep count). With the 2-D caster `ray_batches` may
+exceed the substeps: slices are then cast at poses along each substep's exact
+arc, so e.g. `kinematic_substeps=1, ray_batches=8` keeps 8 distortion slices
+with one collision check per turn. Beams are cast by `sim.raycast2d`
+against the world's boxes and cylinders and the other robots' laser-housing
+circles (`kinematic_raycast="bullet"` uses rayTestBatch instead); collisions
+still go through PyBullet's getClosestPoints. It gives up wheel slip from
+contact dynamics and physical reaction to collisions (bodies may
+interpenetrate; collisions are still detected and reported), and robot parts
+other than the housing at the scan height; the sensor, its noise and the
+odometry noise are the same.
+
+`faults` (see `sim.faults`) schedules robot failures (the agent is terminated
+at its time and leaves `env.agents`; its body stays where it stopped, an
+obstacle for the others), sensor faults (applied to the scan after the noise
+model, dropouts drawn from a per-robot generator spawned at reset) and wheel
+slip (the encoders count the slipping wheel's rotation 1 / (1 - slip_factor)
+times; the robot's true motion is unchanged). `infos[agent]["faults"]` lists
+the fault events of the step and the faults active at its end, when any.
 
 Ground truth goes into `infos` only, never into observations.
 """
@@ -54,13 +70,15 @@ DEFAULT_CFG: dict[str, Any] = {
     "physics_hz": 240.0,
     "control_dt_s": None,  # None: one sensor turn
     "motion_distortion": True,
-    "ray_batches": None,  # ray batches per control step (<= substeps); None: one per physics substep
+    "ray_batches": None,  # ray batches per control step (<= substeps; kinematic 2-D: <= beams); None: one per substep
     "max_steps": None,  # truncation after this many steps; None: never
     "terminate_on_collision": False,
     "debug_truth": False,  # infos carry true_ranges_m and debiased_m
     "robot_reflectivity": 0.5,
     "world_seed": 0,  # seed of generated spawns/routes (map_server worlds)
     "render_px_per_m": 80.0,
+    "kinematic_raycast": "2d",  # kinematic mode's rays: "2d" (sim.raycast2d, fast) or "bullet" (rayTestBatch)
+    "faults": None,  # scheduled faults (sim.faults.FaultSchedule.from_config): robot_failures, sensor, wheel_slip
 }
 
 
@@ -88,6 +106,20 @@ def _odom_noise(value: Any):
             raise SimInputError(f"env cfg odom_noise: unknown fields {bad}; known {sorted(known)}")
         return OdomNoise(**value)
     raise SimInputError(f"env cfg odom_noise: expected 'default', None, dict or OdomNoise, got {type(value).__name__}")
+
+
+def _active_faults(table: dict, agent: str, t: float) -> list[str]:
+    """Lines naming the sensor faults and wheel slips of `agent` active at t (s)."""
+    from sim.faults import TIME_TOL_S
+
+    lines = []
+    for kind, key in (("sensor fault", "sensor"), ("wheel slip", "wheel_slip")):
+        for entry in table.get(key, {}).get(agent, []):
+            t_end = entry["t_end"]
+            if t >= entry["t_start"] - TIME_TOL_S and (t_end is None or t < t_end - TIME_TOL_S):
+                params = ", ".join(f"{k} {v}" for k, v in entry.items() if k not in ("t_start", "t_end"))
+                lines.append(f"t={t:.3f} s {agent}: {kind} active since t={entry['t_start']:.3f} s ({params})")
+    return lines
 
 
 class CslamParallelEnv(ParallelEnv):
@@ -160,12 +192,20 @@ class CslamParallelEnv(ParallelEnv):
         if self.n_substeps < 1:
             raise SimInputError("env cfg: fewer than one physics substep per control step")
         self.physics_dt_s = self.control_dt_s / self.n_substeps
+        if self.cfg["kinematic_raycast"] not in ("2d", "bullet"):
+            raise SimInputError(f"env cfg kinematic_raycast must be '2d' or 'bullet', got {self.cfg['kinematic_raycast']!r}")
         max_steps = self.cfg["max_steps"]
         if max_steps is not None and (not isinstance(max_steps, (int, np.integer)) or max_steps < 1):
             raise SimInputError(f"env cfg max_steps must be a positive int or None, got {max_steps!r}")
 
         self.possible_agents = [f"robot_{i}" for i in range(self.num_robots)]
         self.agents: list[str] = []
+        from sim.faults import FaultSchedule
+
+        self.faults = FaultSchedule.from_config(self.cfg["faults"], self.possible_agents, "env cfg faults",
+                                                scan_angles_rad=np.asarray(self.sensor_profile.angles_rad))
+        self._fault_table = self.faults.to_dict()
+        self._slip_agents = set(self._fault_table.get("wheel_slip", {}))
         n = int(self.sensor_profile.n_beams)
         d = self.robot_desc
         self._action_space = {
@@ -179,12 +219,26 @@ class CslamParallelEnv(ParallelEnv):
                 "odom": spaces.Box(-np.inf, np.inf, (3,), np.float32),
             }) for a in self.possible_agents}
         batches = self.n_substeps if self.cfg["ray_batches"] is None else self.cfg["ray_batches"]
-        if isinstance(batches, bool) or not isinstance(batches, (int, np.integer)) or not 1 <= batches <= self.n_substeps:
-            raise SimInputError(f"env cfg ray_batches must be an int in [1, {self.n_substeps}] (the substeps), "
+        # The 2-D caster reads poses, not PyBullet, so it can cast between kinematic substeps.
+        interp = bool(self.cfg["kinematic"]) and self.cfg["kinematic_raycast"] == "2d"
+        hi = n if interp else self.n_substeps
+        if isinstance(batches, bool) or not isinstance(batches, (int, np.integer)) or not 1 <= batches <= hi:
+            what = "the beams (kinematic 2-D mode)" if interp else "the substeps"
+            raise SimInputError(f"env cfg ray_batches must be an int in [1, {hi}] ({what}), "
                                 f"got {self.cfg['ray_batches']!r}")
+        slices = [slice(int(sl[0]), int(sl[-1]) + 1) for sl in np.array_split(np.arange(n), int(batches)) if sl.size]
         # Beam slice k is cast after substep _cast_after[k]: evenly spread over the turn.
-        self._cast_after = {int(round((k + 1) * self.n_substeps / batches)) - 1: sl
-                            for k, sl in enumerate(np.array_split(np.arange(n), int(batches)))}
+        # Slices (contiguous beam runs) so the rig's index cache hashes them cheaply.
+        # Each entry: [(fraction of the substep at which to cast, 1.0 = its end; slice), ...].
+        self._cast_after: dict[int, list[tuple[float, slice]]] = {}
+        if batches <= self.n_substeps:
+            for k, sl in enumerate(slices):
+                self._cast_after[int(round((k + 1) * self.n_substeps / batches)) - 1] = [(1.0, sl)]
+        else:  # more slices than substeps: cast along each substep's exact arc
+            for k, sl in enumerate(slices):
+                at = (k + 1) * self.n_substeps / len(slices)  # in substeps from the turn's start
+                sub = min(self.n_substeps - 1, int(np.ceil(at - 1e-9)) - 1)
+                self._cast_after.setdefault(sub, []).append((min(1.0, at - sub), sl))
 
         if render_mode == "human":
             if not os.environ.get("DISPLAY"):
@@ -238,21 +292,44 @@ class CslamParallelEnv(ParallelEnv):
         per_robot = rng.spawn(self.num_robots)
         self._robots = []
         units, noise_rngs = [], []
+        self._fault_rngs = []
         for i, r_rng in enumerate(per_robot):
-            odom_rng, unit_rng, noise_rng = r_rng.spawn(3)
+            # The fourth child (faults) leaves the first three streams as they were.
+            odom_rng, unit_rng, noise_rng, fault_rng = r_rng.spawn(4)
             robot = DiffDriveRobot(cid, self.robot_desc, np.asarray(self.world_spec.spawns[i], dtype=np.float64),
                                    kinematic=bool(self.cfg["kinematic"]), odom_noise=self._odom_noise, rng=odom_rng)
+            agent = f"robot_{i}"
+            if agent in self._slip_agents:
+                robot.set_encoder_filter(self._slip_filter(agent))
+            self._fault_rngs.append(fault_rng)
             self._world.register_body(robot.body_id, float(self.cfg["robot_reflectivity"]))
             self._robots.append(robot)
             units.append(SensorUnit.draw(self.sensor_profile, unit_rng))
             noise_rngs.append(noise_rng)
+        caster = None
+        if self.cfg["kinematic"] and self.cfg["kinematic_raycast"] == "2d":
+            from sim.raycast2d import RayCaster2D
+
+            caster = RayCaster2D(self.world_spec, float(self.robot_desc.laser_offset[2]), self._world.obstacle_ids,
+                                 [r.body_id for r in self._robots], self._robots[0].housing_radius_m)
         self._rig = LdsRig(cid, self.sensor_profile, units if self.cfg["noise"] else None,
                            self._world.reflectivity_of, noise_rngs,
-                           own_body_ids=[r.body_id for r in self._robots])
+                           own_body_ids=[r.body_id for r in self._robots], caster=caster)
         self._t = 0.0
+        self._t_sub = 0.0  # start of the current physics substep (wheel-slip windows)
         self._steps = 0
+        self.faults.reset_events()
         self._last_ranges = [np.zeros(self.sensor_profile.n_beams, np.float32) for _ in self._robots]
         self._trails: list[list[np.ndarray]] = [[r.true_pose()[:2].copy()] for r in self._robots]
+
+    def _slip_filter(self, agent: str):
+        """The encoder filter of one robot: wheel slip at the current substep's time."""
+        faults = self.faults
+
+        def encoder_increments(d_left_rad: float, d_right_rad: float) -> tuple[float, float]:
+            return faults.encoder_increments(agent, self._t_sub, d_left_rad, d_right_rad)
+
+        return encoder_increments
 
     # ------------------------------------------------------------- the API
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -316,7 +393,8 @@ class CslamParallelEnv(ParallelEnv):
         obs, infos = self._sense(moving=True)
         self._steps += 1
         truncate = self.cfg["max_steps"] is not None and self._steps >= self.cfg["max_steps"]
-        terminations = {a: bool(self.cfg["terminate_on_collision"] and infos[a]["collision"]) for a in live}
+        terminations = {a: bool((self.cfg["terminate_on_collision"] and infos[a]["collision"])
+                                or self.faults.failed(a, self._t)) for a in live}
         truncations = {a: bool(truncate and not terminations[a]) for a in live}
         rewards = {a: 0.0 for a in live}
         obs = {a: obs[a] for a in live}
@@ -324,8 +402,12 @@ class CslamParallelEnv(ParallelEnv):
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]
         return obs, rewards, terminations, truncations, infos
 
+    def _laser_poses_at(self, frac: float) -> np.ndarray:
+        """Laser poses `frac` of the way through the current kinematic substep."""
+        return np.array([r.laser_pose_tuple(frac) for r in self._robots])
+
     def _laser_poses(self) -> np.ndarray:
-        return np.stack([r.laser_pose_world() for r in self._robots])
+        return np.array([r.laser_pose_tuple() for r in self._robots])
 
     def _sense(self, moving: bool):
         """Run one turn (physics + beams) when `moving`, else a turn at rest."""
@@ -333,47 +415,67 @@ class CslamParallelEnv(ParallelEnv):
         rig = self._rig
         collided = np.zeros(len(self._robots), dtype=bool)
         rig.begin_turn()
+        t_turn_start = self._t
         if moving:
             dt = self.physics_dt_s
             distort = bool(self.cfg["motion_distortion"])
             dynamic = not self.cfg["kinematic"]
+            robots, cast_after = self._robots, self._cast_after
+            touched = [False] * len(robots)
             for sub in range(self.n_substeps):
-                for r in self._robots:
+                self._t_sub = t_turn_start + sub * dt
+                for r in robots:
                     r.pre_physics_step(dt)
                 if dynamic:
                     p.stepSimulation(physicsClientId=cid)
-                for i, r in enumerate(self._robots):
+                for i, r in enumerate(robots):
                     r.post_physics_step(dt)
                     # A touch in any substep counts, not only in the last one.
-                    collided[i] |= r.in_collision()
-                if distort and sub in self._cast_after:
-                    rig.cast_beams(self._cast_after[sub], self._laser_poses())
+                    touched[i] = r.in_collision() or touched[i]
+                if distort and sub in cast_after:
+                    for frac, sl in cast_after[sub]:
+                        rig.cast_beams(sl, self._laser_poses() if frac >= 1.0 else self._laser_poses_at(frac))
+            collided[:] = touched
             if not distort:
-                rig.cast_beams(np.arange(self.sensor_profile.n_beams), self._laser_poses())
+                rig.cast_beams(slice(None), self._laser_poses())
             self._t += self.control_dt_s
         else:
-            rig.cast_beams(np.arange(self.sensor_profile.n_beams), self._laser_poses())
+            rig.cast_beams(slice(None), self._laser_poses())
         res = rig.end_turn()
         max_r = float(self.sensor_profile.max_range_m)
+        faults = self.faults
+        events = [] if faults.empty else faults.events(self._t, t_prev=t_turn_start if moving else None)
         obs, infos = {}, {}
+        # All robots at once (R, n); each agent gets its own row.
+        all_ranges = np.asarray(res.ranges_m, dtype=np.float32)
+        # The space is [0, max_range]: anything else is a no-return, as the driver reports.
+        all_ranges = np.where(np.isfinite(all_ranges) & (all_ranges >= 0) & (all_ranges <= max_r),
+                              all_ranges, 0.0).astype(np.float32)
+        all_intensity = np.asarray(res.intensity, dtype=np.float32)
+        all_intensity = np.where(np.isfinite(all_intensity) & (all_intensity >= 0), all_intensity, 0.0).astype(np.float32)
+        debug = bool(self.cfg["debug_truth"])
+        if debug:
+            all_true = np.asarray(res.true_ranges_m, dtype=np.float32)
+            all_debiased = np.array(res.debiased_m, dtype=np.float32)
         for i, agent in enumerate(self.possible_agents):
             robot = self._robots[i]
-            ranges = np.asarray(res.ranges_m[i], dtype=np.float32)
-            # The space is [0, max_range]: anything else is a no-return, as the driver reports.
-            ranges = np.where(np.isfinite(ranges) & (ranges >= 0) & (ranges <= max_r), ranges, 0.0).astype(np.float32)
-            intensity = np.asarray(res.intensity[i], dtype=np.float32)
-            intensity = np.where(np.isfinite(intensity) & (intensity >= 0), intensity, 0.0).astype(np.float32)
-            pose = np.asarray(robot.true_pose(), dtype=np.float64).copy()
-            obs[agent] = {"scan": ranges, "intensity": intensity,
-                          "odom": np.asarray(robot.odom_pose(), dtype=np.float32).copy()}
+            ranges, intensity = all_ranges[i], all_intensity[i]
+            if not faults.empty:
+                ranges, intensity = faults.apply_scan(agent, self._t, ranges, intensity, self._fault_rngs[i])
+            pose = robot.true_pose()  # a fresh array
+            obs[agent] = {"scan": ranges, "intensity": intensity, "odom": robot.odom_pose().astype(np.float32)}
             info = {"pose": pose, "t": float(self._t), "collision": bool(collided[i])}
-            if self.cfg["debug_truth"]:
-                info["true_ranges_m"] = np.asarray(res.true_ranges_m[i], dtype=np.float32).copy()
-                info["debiased_m"] = np.asarray(res.debiased_m[i], dtype=np.float32).copy()
+            if debug:
+                info["true_ranges_m"] = all_true[i]
+                info["debiased_m"] = all_debiased[i]
+            if events or not faults.empty:
+                lines = [e for e in events if f" {agent}: " in e] + _active_faults(self._fault_table, agent, self._t)
+                if lines:
+                    info["faults"] = lines
             infos[agent] = info
             self._last_ranges[i] = ranges
             if moving:
-                self._trails[i].append(pose[:2].copy())
+                self._trails[i].append(pose[:2].copy())  # a copy: callers may edit infos
                 if len(self._trails[i]) > 20000:
                     del self._trails[i][: len(self._trails[i]) - 20000]
         return obs, infos

@@ -19,8 +19,10 @@ reflectivity from the caller's ``reflectivity_of(body_ids)``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 from typing import Callable, Sequence
 
+import numba
 import numpy as np
 import pybullet as pb
 
@@ -76,28 +78,85 @@ def cast_rays(client_id: int, starts: np.ndarray, ends: np.ndarray, *, num_threa
     starts, ends = _as_points("starts", starts), _as_points("ends", ends)
     if starts.shape != ends.shape:
         raise SimInputError(f"cast_rays: starts {starts.shape} and ends {ends.shape} differ")
+    return _cast_rays_unchecked(client_id, starts, ends, num_threads)
+
+
+#: Below this many rays PyBullet reads Python lists faster than numpy arrays.
+_LIST_BELOW = 64
+
+
+def _cast_rays_unchecked(client_id: int, starts: np.ndarray, ends: np.ndarray, num_threads: int) -> RayHits:
+    """`cast_rays` for (M, 3) float64 arrays already checked: no per-ray Python work."""
     m = starts.shape[0]
-    fraction = np.ones(m)
-    body = np.full(m, -1, dtype=np.int64)
-    link = np.full(m, -1, dtype=np.int64)
-    position = ends.copy()
-    normal = np.zeros((m, 3))
     # pybullet 3.2.x answers a batch of exactly MAX_RAY_INTERSECTION_BATCH_SIZE
     # rays with one result fewer (the last ray is lost), so stay one below it.
     chunk = max(1, int(pb.MAX_RAY_INTERSECTION_BATCH_SIZE) - 1)
+    results: list = []
     for lo in range(0, m, chunk):
         hi = min(m, lo + chunk)
-        results = pb.rayTestBatch(starts[lo:hi].tolist(), ends[lo:hi].tolist(),
-                                  numThreads=num_threads, physicsClientId=client_id)
-        if len(results) != hi - lo:
-            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {hi - lo} rays")
-        for i, (obj, lnk, frac, pos, nrm) in enumerate(results, start=lo):
-            if obj < 0:
-                continue
-            body[i], link[i], fraction[i] = obj, lnk, frac
-            position[i] = pos
-            normal[i] = nrm
+        s, e = starts[lo:hi], ends[lo:hi]
+        if hi - lo < _LIST_BELOW:
+            s, e = s.tolist(), e.tolist()
+        part = pb.rayTestBatch(s, e, numThreads=num_threads, physicsClientId=client_id)
+        if len(part) != hi - lo:
+            raise RuntimeError(f"rayTestBatch returned {len(part)} results for {hi - lo} rays")
+        results.extend(part)
+    if m == 0:
+        return RayHits(np.ones(0), np.full(0, -1, np.int64), np.full(0, -1, np.int64), ends.copy(), np.zeros((0, 3)))
+    # Columns by zip and fromiter run in C; no Python loop over rays.
+    obj, lnk, frac, pos, nrm = zip(*results)
+    body = np.fromiter(obj, np.int64, m)
+    link = np.fromiter(lnk, np.int64, m)
+    fraction = np.fromiter(frac, np.float64, m)
+    if m < _LIST_BELOW:
+        position, normal = np.array(pos, dtype=np.float64), np.array(nrm, dtype=np.float64)
+    else:
+        position = np.fromiter(chain.from_iterable(pos), np.float64, 3 * m).reshape(m, 3)
+        normal = np.fromiter(chain.from_iterable(nrm), np.float64, 3 * m).reshape(m, 3)
+    miss = body < 0
+    if miss.any():
+        body[miss], link[miss], fraction[miss] = -1, -1, 1.0
+        position[miss] = ends[miss]
+        normal[miss] = 0.0
     return RayHits(fraction, body, link, position, normal)
+
+
+@numba.njit(cache=True)
+def _ray_endpoints(poses, cos_b, sin_b, h, reach):  # pragma: no cover - compiled
+    """World directions, starts (h from each laser centre) and ends (reach from it) of R x k beams."""
+    r_count, k = poses.shape[0], cos_b.shape[0]
+    m = r_count * k
+    starts = np.empty((m, 3))
+    ends = np.empty((m, 3))
+    dx = np.empty(m)
+    dy = np.empty(m)
+    for r in range(r_count):
+        ox, oy, oz = poses[r, 0], poses[r, 1], poses[r, 2]
+        cy, sy = np.cos(poses[r, 3]), np.sin(poses[r, 3])
+        for j in range(k):
+            i = r * k + j
+            ux = cy * cos_b[j] - sy * sin_b[j]
+            uy = sy * cos_b[j] + cy * sin_b[j]
+            dx[i], dy[i] = ux, uy
+            starts[i, 0], starts[i, 1], starts[i, 2] = ox + h * ux, oy + h * uy, oz
+            ends[i, 0], ends[i, 1], ends[i, 2] = ox + reach * ux, oy + reach * uy, oz
+    return starts, ends, dx, dy
+
+
+@numba.njit(cache=True)
+def _scatter_hits(body, frac, nrm, dx, dy, h, reach, rows, cols,
+                  range_out, cos_out, body_out, cast_out):  # pragma: no cover - compiled
+    """Range from the laser centre (inf = none), |cos incidence| (1 = none) and body (-1 = none)
+    of each ray, written straight into the turn's (R, n) arrays at (rows, cols)."""
+    for i in range(body.shape[0]):
+        r, c = rows[i], cols[i]
+        cast_out[r, c] = True
+        if body[i] < 0:
+            range_out[r, c], cos_out[r, c], body_out[r, c] = np.inf, 1.0, -1
+        else:
+            range_out[r, c] = h + frac[i] * (reach - h)
+            cos_out[r, c] = min(abs(nrm[i, 0] * dx[i] + nrm[i, 1] * dy[i]), 1.0)
+            body_out[r, c] = body[i]
 
 
 @dataclass(frozen=True)
@@ -142,6 +201,7 @@ class LdsRig:
         num_robots: int | None = None,
         cast_margin_m: float = 0.5,
         num_threads: int = 1,
+        caster=None,
     ) -> None:
         """Set up the rig.
 
@@ -160,6 +220,9 @@ class LdsRig:
             cast_margin_m: rays reach this far beyond max_range_m, so true ranges
                 just past the limit are known (mixed pixels, ground truth).
             num_threads: Bullet's ray threads.
+            caster: a `sim.raycast2d.RayCaster2D` (robot r's circle = robot r)
+                to cast with instead of PyBullet (the kinematic fast mode);
+                None = rayTestBatch.
 
         Raises:
             SimInputError: inconsistent robot counts or bad radii.
@@ -186,9 +249,14 @@ class LdsRig:
         self.own_body_ids = None if own_body_ids is None else np.asarray(own_body_ids, dtype=np.int64)
         self.cast_range_m = profile.max_range_m + float(cast_margin_m)
         self.num_threads = num_threads
+        self.caster = caster
+        self._idx_cache: dict = {}
+        self._own_rep: dict[int, np.ndarray] = {}  # own body id per ray, per beams-per-robot count
         self.angles_rad = profile.angles_rad
         self._cos, self._sin = np.cos(self.angles_rad), np.sin(self.angles_rad)
         self.num_robots: int | None = next(iter(counts.values()), None)
+        if caster is not None and self.num_robots not in (None, caster.num_robots):
+            raise SimInputError(f"LdsRig: the caster has {caster.num_robots} robots, the rig {self.num_robots}")
         self._in_turn = False
 
     def begin_turn(self) -> None:
@@ -227,42 +295,89 @@ class LdsRig:
             self._alloc()
         if poses.shape[0] != self.num_robots:
             raise SimInputError(f"LdsRig.cast_beams: {poses.shape[0]} poses for {self.num_robots} robots")
+        idx, rows, cols, own = self._beam_index(beam_idx)
+        if idx.size == 0:
+            return
+        k = idx.size
+        h = self.housing_radius_m
+        # The beam bearings rotated by each laser's yaw, and the rays' endpoints.
+        starts, ends, dx, dy = _ray_endpoints(poses, self._cos[idx], self._sin[idx], h, self.cast_range_m)
+        if self.caster is not None:
+            # 2-D fast path: ranges straight from the caster, no 3-D hit points.
+            self.caster.set_robot_positions(poses[:, :2])
+            t_m, body, cos_inc = self.caster.beam_hits(np.ascontiguousarray(starts[:, 0]),
+                                                       np.ascontiguousarray(starts[:, 1]),
+                                                       dx, dy, self.cast_range_m - h, own)
+            self._range[rows, cols] = t_m + h
+            self._cos_inc[rows, cols] = cos_inc
+            self._body[rows, cols] = body
+            self._cast[rows, cols] = True
+        else:
+            body, frac, nrm = self._cast_bullet(starts, ends, k, dx, dy)
+            _scatter_hits(body, frac, nrm, dx, dy, h, self.cast_range_m, rows, cols,
+                          self._range, self._cos_inc, self._body, self._cast)
+
+    def _cast_bullet(self, starts: np.ndarray, ends: np.ndarray, k: int, dx: np.ndarray, dy: np.ndarray):
+        """rayTestBatch for the (R, k) beams; (body, -1 = none; fraction; normal (M, 3)).
+
+        Lean on purpose (it runs every physics substep on a few rays): endpoints
+        and results go through two compiled kernels, the rays are straight and
+        horizontal so the range is read from the hit fraction.
+        """
+        h, reach = self.housing_radius_m, self.cast_range_m
+        m = dx.size
+        if m < _LIST_BELOW and m <= int(pb.MAX_RAY_INTERSECTION_BATCH_SIZE) - 1:
+            results = pb.rayTestBatch(starts.tolist(), ends.tolist(), numThreads=self.num_threads,
+                                      physicsClientId=self.client_id)
+            if len(results) != m:
+                raise RuntimeError(f"rayTestBatch returned {len(results)} results for {m} rays")
+            obj, _, frac, _, nrm = zip(*results)
+            body = np.array(obj, dtype=np.int64)
+            frac = np.array(frac, dtype=np.float64)
+            nrm = np.array(nrm, dtype=np.float64)
+            pos = None
+        else:
+            hits = _cast_rays_unchecked(self.client_id, starts, ends, self.num_threads)
+            body, frac, nrm, pos = hits.body_id, hits.fraction, hits.normal, hits.position
+        if self.own_body_ids is not None:
+            own = self._own_rep.get(k)
+            if own is None:
+                own = self._own_rep[k] = np.repeat(self.own_body_ids, k)
+            if (body == own).any():
+                if pos is None:
+                    pos = starts + frac[:, None] * (ends - starts)
+                dirs = np.stack([dx, dy, np.zeros(m)], axis=1)
+                for _ in range(_MAX_RECASTS):
+                    again = np.flatnonzero((body >= 0) & (body == own))
+                    if again.size == 0:
+                        break
+                    more = cast_rays(self.client_id, pos[again] + _RECAST_STEP_M * dirs[again], ends[again],
+                                     num_threads=self.num_threads)
+                    body[again], pos[again], nrm[again] = more.body_id, more.position, more.normal
+                    # Back to a fraction of the original ray.
+                    frac[again] = np.hypot(more.position[:, 0] - starts[again, 0],
+                                           more.position[:, 1] - starts[again, 1]) / (reach - h)
+                body[(body >= 0) & (body == own)] = -1  # still inside itself: treat as no hit
+        return body, frac, nrm
+
+    def _beam_index(self, beam_idx) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Checked beam indices and their (row, col, robot) scatter arrays, cached per slice."""
+        key = (beam_idx.start, beam_idx.stop, beam_idx.step) if isinstance(beam_idx, slice) else (
+            beam_idx.ctypes.data, beam_idx.size, beam_idx.dtype.str) if isinstance(beam_idx, np.ndarray) else None
+        hit = self._idx_cache.get(key) if key is not None else None
+        if hit is not None and (not isinstance(beam_idx, np.ndarray) or np.array_equal(hit[0], beam_idx)):
+            return hit
         idx = np.arange(self.profile.n_beams)[beam_idx] if isinstance(beam_idx, slice) else np.asarray(beam_idx)
         if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer) or (
                 idx.size and (idx.min() < 0 or idx.max() >= self.profile.n_beams)):
             raise SimInputError(f"LdsRig.cast_beams: beam_idx must be integers in [0, {self.profile.n_beams})")
-        if idx.size == 0:
-            return
         r, k = self.num_robots, idx.size
-        cy, sy = np.cos(poses[:, 3:4]), np.sin(poses[:, 3:4])
-        # Rotate the beam bearings by each laser's yaw: (R, k) direction cosines.
-        dx = cy * self._cos[idx] - sy * self._sin[idx]
-        dy = sy * self._cos[idx] + cy * self._sin[idx]
-        dirs = np.stack([dx, dy, np.zeros_like(dx)], axis=-1).reshape(-1, 3)
-        origins = np.repeat(poses[:, :3], k, axis=0)
-        starts = origins + self.housing_radius_m * dirs
-        ends = origins + self.cast_range_m * dirs
-        hits = cast_rays(self.client_id, starts, ends, num_threads=self.num_threads)
-        body, pos, nrm = hits.body_id.copy(), hits.position.copy(), hits.normal.copy()
-        if self.own_body_ids is not None:
-            own = np.repeat(self.own_body_ids, k)
-            for _ in range(_MAX_RECASTS):
-                again = np.flatnonzero((body >= 0) & (body == own))
-                if again.size == 0:
-                    break
-                more = cast_rays(self.client_id, pos[again] + _RECAST_STEP_M * dirs[again], ends[again],
-                                 num_threads=self.num_threads)
-                body[again], pos[again], nrm[again] = more.body_id, more.position, more.normal
-            body[(body >= 0) & (body == own)] = -1  # still inside itself: treat as no hit
-        hit = body >= 0
-        rng_m = np.where(hit, np.einsum("ij,ij->i", pos - origins, dirs), np.inf)
-        cos_inc = np.where(hit, np.clip(np.abs(np.einsum("ij,ij->i", nrm, dirs)), 0.0, 1.0), 1.0)
-        rows = np.repeat(np.arange(r), k)
-        cols = np.tile(idx, r)
-        self._range[rows, cols] = rng_m
-        self._cos_inc[rows, cols] = cos_inc
-        self._body[rows, cols] = body
-        self._cast[rows, cols] = True
+        out = (idx.copy(), np.repeat(np.arange(r), k), np.tile(idx, r), np.repeat(np.arange(r, dtype=np.int64), k))
+        if key is not None:
+            if len(self._idx_cache) > 64:  # callers building fresh index arrays each call
+                self._idx_cache.clear()
+            self._idx_cache[key] = out
+        return out
 
     def end_turn(self) -> TurnResult:
         """Finish the turn and apply the sensor model.

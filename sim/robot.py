@@ -129,10 +129,12 @@ class DiffDriveRobot:
             )
         except pb.error as exc:
             raise SimInputError(f"{desc.urdf_path}: PyBullet cannot load it: {exc}") from None
-        names = {}
+        names, links = {}, {}
         for j in range(pb.getNumJoints(self.body_id, physicsClientId=self.client_id)):
             info = pb.getJointInfo(self.body_id, j, physicsClientId=self.client_id)
             names[info[1].decode()] = j
+            links[info[12].decode()] = j
+        self._laser_link_index = links.get(desc.laser_link, -1)
         try:
             self._wheel_joints = [names[desc.left_wheel_joint], names[desc.right_wheel_joint]]
         except KeyError as exc:
@@ -143,7 +145,10 @@ class DiffDriveRobot:
         self._inertial_pos = np.asarray(dyn[3], dtype=np.float64)
         self._inertial_quat = tuple(float(q) for q in dyn[4])
         self._inertial_rot = _quat_to_matrix(dyn[4])
+        self._inertial_pos_t = tuple(float(v) for v in dyn[3])
         self._height_m = self._measure_height()
+        self._encoder_filter = None
+        self._planes: dict[int, bool] = {}  # body id -> is a ground plane (kinematic collision checks)
         self._odom = WheelOdometry(desc.wheel_radius_m, desc.wheel_separation_m, odom_noise, self._rng)
         self.reset(start)
 
@@ -173,11 +178,14 @@ class DiffDriveRobot:
             pb.resetJointState(self.body_id, j, 0.0, 0.0, physicsClientId=self.client_id)
         self._pose_kin = (float(pose[0]), float(pose[1]), float(pose[2]))
         self._wheel_angles = (0.0, 0.0)  # rad, forward positive
+        self._last_read = (0.0, 0.0)  # wheel angles at the previous post_physics_step
+        self._last_move = None  # kinematic: (start pose, v, w, dt) of the last move, for poses along it
         self._target = (0.0, 0.0)  # (v, w) commanded
         self._ramped = (0.0, 0.0)  # (v, w) after the acceleration ramp
         self._wheel_speeds = (0.0, 0.0)  # rad/s, forward positive
         self._collided = False
         self._stepped = False  # contacts from before a reset are stale
+        self._enc_angles = (0.0, 0.0)  # what the encoders counted (differs from the wheels' under a filter)
         self._odom.reset((0.0, 0.0, 0.0), 0.0, 0.0)
         if not self.kinematic:
             self._drive_wheels((0.0, 0.0))
@@ -243,10 +251,12 @@ class DiffDriveRobot:
         if self._penetrates(new_pose):
             self._place(self._pose_kin)
             self._collided = True
+            self._last_move = None  # it stayed put
             self._ramped = (0.0, 0.0)
             self._wheel_speeds = (0.0, 0.0)
             return
         self._collided = False
+        self._last_move = (self._pose_kin, v, w, dt)
         self._pose_kin = new_pose
         # Wheel joints in PyBullet are left alone (a turned cylinder looks the
         # same to rays); the angles odometry reads are integrated here.
@@ -258,19 +268,54 @@ class DiffDriveRobot:
         hi = (pose[0] + reach, pose[1] + reach, self._height_m)
         found = pb.getOverlappingObjects(lo, hi, physicsClientId=self.client_id) or ()
         for other in {body for body, _ in found if body != self.body_id}:
+            if self._is_ground_plane(other):  # a plane only ever supports: skip its query
+                continue
             for pt in pb.getClosestPoints(self.body_id, other, 0.0, physicsClientId=self.client_id):
                 if pt[8] < 0.0 and abs(pt[7][2]) < _GROUND_NORMAL_Z:
                     return True
         return False
 
+    def set_encoder_filter(self, encoder_increments) -> None:
+        """Let the encoders count something other than the wheels' rotation (faults).
+
+        Args:
+            encoder_increments: ``f(d_left_rad, d_right_rad) -> (d_left_rad, d_right_rad)``
+                called each `post_physics_step` with the wheel rotations since
+                the previous one; the odometry integrates the accumulated
+                result. None restores plain encoders. Kept across `reset`.
+        """
+        if encoder_increments is not None and not callable(encoder_increments):
+            raise SimInputError(f"{self.desc.name}: encoder filter must be callable or None")
+        self._encoder_filter = encoder_increments
+
+    def _feed_odometry(self, prev: tuple[float, float]) -> None:
+        if self._encoder_filter is None:
+            # Absolute angles straight in: no float accumulation, bit-identical runs.
+            self._odom.update(self._wheel_angles[0], self._wheel_angles[1])
+            return
+        d_l, d_r = self._encoder_filter(self._wheel_angles[0] - prev[0], self._wheel_angles[1] - prev[1])
+        self._enc_angles = (self._enc_angles[0] + float(d_l), self._enc_angles[1] + float(d_r))
+        self._odom.update(self._enc_angles[0], self._enc_angles[1])
+
+    def _is_ground_plane(self, body: int) -> bool:
+        known = self._planes.get(body)
+        if known is None:
+            shapes = pb.getCollisionShapeData(body, -1, physicsClientId=self.client_id)
+            known = bool(shapes) and all(s[2] == pb.GEOM_PLANE for s in shapes)
+            self._planes[body] = known
+        return known
+
     def post_physics_step(self, dt: float) -> None:
         """Read the wheel angles and update odometry."""
+        prev = self._last_read
         if self.kinematic:
-            self._odom.update(self._wheel_angles[0], self._wheel_angles[1])
+            self._last_read = self._wheel_angles
+            self._feed_odometry(prev)
             return
         states = pb.getJointStates(self.body_id, self._wheel_joints, physicsClientId=self.client_id)
         self._wheel_angles = (states[0][0] * self._signs[0], states[1][0] * self._signs[1])
-        self._odom.update(self._wheel_angles[0], self._wheel_angles[1])
+        self._last_read = self._wheel_angles
+        self._feed_odometry(prev)
         self._stepped = True
 
     # ----------------------------------------------------------------- state
@@ -280,12 +325,26 @@ class DiffDriveRobot:
         rot = rot_com @ self._inertial_rot.T
         return np.asarray(pos) - rot @ self._inertial_pos, rot
 
+    def _base_link_xyz_yaw(self) -> tuple[float, float, float, float]:
+        """(x, y, z, yaw) of the base link frame, in scalar math (it runs every substep)."""
+        pos, orn = pb.getBasePositionAndOrientation(self.body_id, physicsClientId=self.client_id)
+        ix, iy, iz, iw = self._inertial_quat
+        x, y, z, w = _quat_mul(orn, (-ix, -iy, -iz, iw))  # link = com * inertial^-1
+        # The inertial offset rotated into the world by the link orientation.
+        px, py, pz = self._inertial_pos_t
+        tx, ty, tz = 2.0 * (y * pz - z * py), 2.0 * (z * px - x * pz), 2.0 * (x * py - y * px)
+        rx = px + w * tx + (y * tz - z * ty)
+        ry = py + w * ty + (z * tx - x * tz)
+        rz = pz + w * tz + (x * ty - y * tx)
+        yaw = math.atan2(2.0 * (x * y + z * w), 1.0 - 2.0 * (y * y + z * z))
+        return pos[0] - rx, pos[1] - ry, pos[2] - rz, yaw
+
     def true_pose(self) -> np.ndarray:
         """True (x, y, yaw) of the base frame in the world."""
         if self.kinematic:
             return np.array(self._pose_kin)
-        pos, rot = self._base_link_pose3d()
-        return np.array([pos[0], pos[1], math.atan2(rot[1, 0], rot[0, 0])])
+        x, y, _, yaw = self._base_link_xyz_yaw()
+        return np.array([x, y, yaw])
 
     def odom_pose(self) -> np.ndarray:
         """Odometry (x, y, yaw) in the odometry frame (the pose at the last reset)."""
@@ -293,16 +352,27 @@ class DiffDriveRobot:
 
     def laser_pose_world(self) -> np.ndarray:
         """True (x, y, z, yaw) of the laser frame in the world (tilt ignored)."""
+        return np.array(self.laser_pose_tuple())
+
+    def laser_pose_tuple(self, frac: float = 1.0) -> tuple[float, float, float, float]:
+        """`laser_pose_world` as plain floats (the env reads it every substep).
+
+        Args:
+            frac: kinematic mode only: the pose this fraction of the way along
+                the last move's exact arc (1.0 = now, where the move ended).
+        """
         lx, ly, lz, lyaw = self.desc.laser_offset
         if self.kinematic:
             x, y, yaw = self._pose_kin
+            if frac < 1.0 and self._last_move is not None:
+                start, v, w, dt = self._last_move
+                x, y, yaw = arc_step(start, v, w, max(0.0, frac) * dt)
             z = lz
         else:
-            pos, rot = self._base_link_pose3d()
-            x, y, yaw = pos[0], pos[1], math.atan2(rot[1, 0], rot[0, 0])
-            z = pos[2] + lz
+            x, y, z, yaw = self._base_link_xyz_yaw()
+            z += lz
         c, s = math.cos(yaw), math.sin(yaw)
-        return np.array([x + c * lx - s * ly, y + s * lx + c * ly, z, wrap_angle(yaw + lyaw)])
+        return (x + c * lx - s * ly, y + s * lx + c * ly, z, wrap_angle(yaw + lyaw))
 
     def in_collision(self) -> bool:
         """True when the last step touched something other than the ground.
@@ -318,6 +388,13 @@ class DiffDriveRobot:
             pt[2] != self.body_id and pt[8] < _TOUCH_DIST_M and abs(pt[7][2]) < _GROUND_NORMAL_Z
             for pt in pb.getContactPoints(bodyA=self.body_id, physicsClientId=self.client_id)
         )
+
+    @property
+    def housing_radius_m(self) -> float:
+        """Radius of the laser link's collision cylinder (what other lasers see), 0 if it has none."""
+        shapes = pb.getCollisionShapeData(self.body_id, self._laser_link_index, physicsClientId=self.client_id)
+        radii = [float(s[3][1]) for s in shapes if s[2] == pb.GEOM_CYLINDER]
+        return max(radii, default=0.0)
 
     @property
     def wheel_angles_rad(self) -> np.ndarray:

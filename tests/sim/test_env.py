@@ -495,3 +495,135 @@ def test_bench_functions_report_positive_rates():
     bare = bench_bare_loop((1,), sim_seconds=0.4, kinematic=True)
     assert set(env) == {1} and set(bare) == {1}
     assert env[1] > 0 and bare[1] > 0
+
+
+# ------------------------------------------------------------------ faults
+_STRAIGHT = np.array([0.1, 0.0], np.float32)
+
+
+def test_failed_robot_is_terminated_at_its_time_and_the_other_goes_on(make):
+    env = make(num_robots=2, kinematic=True, noise=False, faults={"robot_failures": {"robot_1": 1.0}})
+    env.reset(seed=0)
+    for k in range(1, 5):  # t = 0.2 .. 0.8 s: both live
+        _, _, term, _, infos = env.step({a: _STRAIGHT for a in env.agents})
+        assert not any(term.values()) and env.agents == ["robot_0", "robot_1"], k
+        assert "faults" not in infos["robot_1"]
+    _, _, term, trunc, infos = env.step({a: _STRAIGHT for a in env.agents})  # t = 1.0 s
+    assert term == {"robot_0": False, "robot_1": True} and not any(trunc.values())
+    assert any("robot_1: failed" in line for line in infos["robot_1"]["faults"])
+    assert env.agents == ["robot_0"]
+    with pytest.raises(SimInputError, match="robot_1.*done"):
+        env.step({"robot_1": _STRAIGHT})
+    x0 = infos["robot_0"]["pose"][0]
+    for _ in range(5):
+        _, _, term, _, infos = env.step({"robot_0": _STRAIGHT})
+    assert list(infos) == ["robot_0"] and not term["robot_0"]
+    assert infos["robot_0"]["pose"][0] - x0 == pytest.approx(0.1 * 1.0, abs=0.005)  # 1 s more at 0.1 m/s
+
+
+def test_stuck_sector_reads_its_value_from_its_start_time(make):
+    faults = {"sensor": {"robot_0": {"t_start": 0.4, "stuck_sector_deg": [90, 120], "stuck_value_m": 1.234}}}
+    env = make(num_robots=2, kinematic=True, faults=faults)
+    obs, _ = env.reset(seed=0)
+    sector = np.arange(90, 121)  # 1 degree beams, ends included
+    assert not np.all(obs["robot_0"]["scan"][sector] == np.float32(1.234))
+    env.step({a: np.zeros(2) for a in env.agents})  # t = 0.2: not yet
+    obs, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})  # t = 0.4
+    scan = obs["robot_0"]["scan"]
+    np.testing.assert_array_equal(scan[sector], np.float32(1.234))
+    assert np.count_nonzero(scan == np.float32(1.234)) == sector.size  # no beam outside the sector
+    assert not np.all(obs["robot_1"]["scan"][sector] == np.float32(1.234))  # the other robot is healthy
+    assert any("sensor fault" in line for line in infos["robot_0"]["faults"]) and "faults" not in infos["robot_1"]
+
+
+def test_dropout_rate_empties_that_share_of_returns(make):
+    env = make(num_robots=1, kinematic=True, noise=False, faults={"sensor": {"robot_0": {"dropout_rate": 0.5}}})
+    clean = make(num_robots=1, kinematic=True, noise=False)
+    obs, _ = env.reset(seed=0)
+    ref, _ = clean.reset(seed=0)
+    returns = ref["robot_0"]["scan"] > 0
+    kept = obs["robot_0"]["scan"][returns] > 0
+    assert returns.sum() > 200 and 0.4 < kept.mean() < 0.6
+    np.testing.assert_array_equal(obs["robot_0"]["scan"][returns][kept], ref["robot_0"]["scan"][returns][kept])
+    assert np.all(obs["robot_0"]["intensity"][returns][~kept] == 0.0)
+
+
+def test_wheel_slip_fools_odometry_only_in_its_window(make):
+    faults = {"wheel_slip": {"robot_0": {"t_start": 1.0, "t_end": 2.0, "wheel": "both", "slip_factor": 0.5}}}
+    env = make(num_robots=1, kinematic=True, noise=False, odom_noise=None, faults=faults)
+    _, infos = env.reset(seed=0)
+    spawn = infos["robot_0"]["pose"][:2].copy()
+    err, true_d = {}, {}
+    for k in range(1, 16):  # 3 s straight at 0.1 m/s
+        obs, _, _, _, infos = env.step({"robot_0": _STRAIGHT})
+        true_d[k] = float(np.linalg.norm(infos["robot_0"]["pose"][:2] - spawn))
+        err[k] = float(np.linalg.norm(obs["robot_0"]["odom"][:2])) - true_d[k]
+    assert abs(err[5]) < 0.002  # t = 1.0: exact so far
+    # Slip factor 0.5 counts double: the odometry gains the window's travel.
+    assert err[10] == pytest.approx(true_d[10] - true_d[5], abs=0.003)
+    assert true_d[10] - true_d[5] > 0.09
+    assert err[15] == pytest.approx(err[10], abs=0.002)  # no more drift after the window
+    assert np.linalg.norm(infos["robot_0"]["pose"][:2] - spawn) == pytest.approx(true_d[15])
+    assert true_d[15] == pytest.approx(0.1 * 3.0, abs=0.01)  # the robot's true motion is unchanged
+
+
+def test_no_fault_runs_are_unchanged_by_the_fault_machinery(make):
+    # A schedule whose faults lie beyond the run, or hit another robot, must not shift any random stream.
+    far = {"robot_failures": {"robot_1": 1000.0}, "sensor": {"robot_0": {"t_start": 999.0, "dropout_rate": 0.5}},
+           "wheel_slip": {"robot_1": {"t_start": 999.0, "slip_factor": 0.3}}}
+    runs = []
+    for faults in (None, far):
+        env = make(num_robots=2, kinematic=True, faults=faults)
+        obs, _ = env.reset(seed=11)
+        trace = [obs]
+        for _ in range(6):
+            trace.append(env.step({a: np.array([0.15, 0.4]) for a in env.agents})[0])
+        runs.append(trace)
+    for a, b in zip(*runs):
+        for agent in ("robot_0", "robot_1"):
+            for key in ("scan", "intensity", "odom"):
+                np.testing.assert_array_equal(a[agent][key], b[agent][key])
+
+
+@pytest.mark.parametrize("faults, msg", [
+    ({"sensor": {"robot_5": {"dropout_rate": 0.1}}}, r"faults\.sensor\.robot_5"),
+    ({"sensor": {"robot_0": {"dropout_rate": 1.5}}}, r"faults\.sensor\.robot_0\.dropout_rate"),
+    ({"wheel_slip": {"robot_1": {"wheel": "left"}}}, r"faults\.wheel_slip\.robot_1\.slip_factor"),
+    ({"robot_failure": {"robot_0": 3.0}}, "unknown keys"),
+])
+def test_bad_faults_config_names_the_field(faults, msg):
+    with pytest.raises(SimInputError, match=msg):
+        parallel_env(num_robots=2, kinematic=True, faults=faults)
+
+
+def test_kinematic_slices_between_substeps_follow_the_arc(make):
+    # One substep per turn, 8 beam slices cast along its exact arc.
+    kw = dict(num_robots=1, noise=False, odom_noise=None, kinematic=True, kinematic_substeps=1)
+    on, off = make(ray_batches=8, **kw), make(motion_distortion=False, **kw)
+    for env in (on, off):
+        env.reset(seed=0)
+    still = {"robot_0": np.zeros(2, np.float32)}
+    np.testing.assert_array_equal(on.step(still)[0]["robot_0"]["scan"], off.step(still)[0]["robot_0"]["scan"])
+    spin = {"robot_0": np.array([0.0, 2.0], np.float32)}
+    for _ in range(3):
+        (a, ia), (b, ib) = [(o["robot_0"]["scan"], i["robot_0"]) for o, _, _, _, i in (on.step(spin), off.step(spin))]
+    np.testing.assert_allclose(ia["pose"], ib["pose"], atol=1e-12)  # the same motion
+    both = (a > 0) & (b > 0)
+    assert np.max(np.abs(a[both] - b[both])) > 0.05  # but beams taken at earlier headings
+    # The last slice is cast at the end of the turn, as without distortion.
+    np.testing.assert_allclose(a[-45:][both[-45:]], b[-45:][both[-45:]], atol=1e-6)
+    with pytest.raises(SimInputError, match="ray_batches"):
+        parallel_env(num_robots=1, ray_batches=60)  # dynamic mode: at most the 48 substeps
+
+
+def test_kinematic_raycast_bullet_and_2d_agree(make):
+    kw = dict(num_robots=2, noise=False, kinematic=True, debug_truth=True)
+    fast, ref = make(**kw), make(kinematic_raycast="bullet", **kw)
+    (_, i_fast), (_, i_ref) = fast.reset(seed=0), ref.reset(seed=0)
+    for agent in ("robot_0", "robot_1"):
+        t_fast, t_ref = i_fast[agent]["true_ranges_m"], i_ref[agent]["true_ranges_m"]
+        finite = np.isfinite(t_ref) & np.isfinite(t_fast)
+        assert np.array_equal(np.isfinite(t_ref), np.isfinite(t_fast))
+        assert np.mean(np.abs(t_fast[finite] - t_ref[finite]) <= 1e-3) >= 0.99
+    with pytest.raises(SimInputError, match="kinematic_raycast"):
+        parallel_env(num_robots=1, kinematic=True, kinematic_raycast="gpu")

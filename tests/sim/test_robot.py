@@ -302,3 +302,23 @@ def test_reset_places_the_robot_and_restarts_odometry(client):
     step(client, [robot], 120)  # reset also zeroes the command
     assert robot.true_pose() == pytest.approx([2.0, 1.0, -1.0], abs=2e-3)
     assert np.hypot(*robot.odom_pose()[:2]) < 1e-3
+
+
+def test_kinematic_laser_pose_along_the_last_move(client):
+    from sim.robot import arc_step
+
+    desc = load_robot_description("turtlebot3_burger")
+    robot = DiffDriveRobot(client, desc, (1.0, 1.0, 0.3), kinematic=True, rng=0)
+    np.testing.assert_allclose(robot.laser_pose_tuple(0.5), robot.laser_pose_world())  # no move yet
+    robot._ramped = (0.2, 1.0)  # at speed, so the move is one known arc
+    robot.set_command(0.2, 1.0)
+    robot.pre_physics_step(0.2)
+    r, b = desc.wheel_radius_m, desc.wheel_separation_m
+    left, right = robot.wheel_speeds_radps
+    v, w = 0.5 * r * (left + right), r * (right - left) / b
+    mid = arc_step((1.0, 1.0, 0.3), v, w, 0.1)
+    lx = desc.laser_offset[0]
+    expect = (mid[0] + np.cos(mid[2]) * lx, mid[1] + np.sin(mid[2]) * lx)
+    np.testing.assert_allclose(robot.laser_pose_tuple(0.5)[:2], expect, atol=1e-12)
+    np.testing.assert_allclose(robot.laser_pose_tuple(1.0), robot.laser_pose_world())
+    assert robot.laser_pose_tuple(0.5)[3] == pytest.approx(0.3 + 0.5 * w * 0.2)
