@@ -232,7 +232,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
                     snaps = pipeline.snapshots()
                     frames.append((t, {a: s.map for a, s in snaps.items()}, rec.result.merged))
                 if on_merge is not None:
-                    on_merge(rec)
+                    on_merge(rec, pipeline)
             if bar is not None:
                 n_acc = sum(m.n_accepted for m in pipeline.merges)
                 bar.set_postfix_str(f"t={t:.0f}s merges={len(pipeline.merges)} accepted={n_acc}", refresh=False)

@@ -135,7 +135,9 @@ class ProcessSlamWorker:
 
     def __init__(self, name: str, spec: ScanSpec, config, seed: int, *, start_method: str | None = None) -> None:
         self.name = name
-        ctx = mp.get_context(start_method or ("fork" if "fork" in mp.get_all_start_methods() else "spawn"))
+        # spawn, not fork: the parent may already run OpenMP threads (torch, numba),
+        # and a forked child of such a process can deadlock or be terminated.
+        ctx = mp.get_context(start_method or "spawn")
         self._inbox = ctx.Queue()
         self._outbox = ctx.Queue()
         self.process = ctx.Process(
