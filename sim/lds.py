@@ -27,7 +27,7 @@ import numpy as np
 import pybullet as pb
 
 from sim.errors import SimInputError
-from sim.noise import NoiseProfile, SensorUnit, noise_free_measure
+from sim.noise import NoiseProfile, SensorUnit, measure_many, noise_free_measure
 
 _RECAST_STEP_M = 1e-4  # how far past an own-body hit a re-cast starts
 _MAX_RECASTS = 3
@@ -402,12 +402,9 @@ class LdsRig:
             m = noise_free_measure(self.profile, self._range, np.where(hit, refl, 0.0), inc, hit)
             ranges, inten, debiased, mixed = m.ranges_m, m.intensity, m.debiased_m, m.mixed
         else:
-            parts = [u.measure(self._range[i], refl[i], inc[i], hit[i], g)
-                     for i, (u, g) in enumerate(zip(self.units, self.rngs))]
-            ranges = np.stack([p.ranges_m for p in parts])
-            inten = np.stack([p.intensity for p in parts])
-            debiased = np.stack([p.debiased_m for p in parts])
-            mixed = np.stack([p.mixed for p in parts])
+            # All robots in one batched pass; each unit still draws from its own generator.
+            m = measure_many(self.units, self._range, refl, inc, hit, self.rngs)
+            ranges, inten, debiased, mixed = m.ranges_m, m.intensity, m.debiased_m, m.mixed
         return TurnResult(ranges, inten, self._range.copy(), debiased, inc, refl, self._body.copy(), mixed)
 
     def scan(self, laser_poses_world: np.ndarray) -> TurnResult:

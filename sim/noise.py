@@ -61,6 +61,15 @@ Intensity::
 
 clipped to [0, I_max], rounded to whole counts, 0 for dropouts.
 
+Evaluation and draws: `SensorUnit.measure` and `measure_many` (R units in
+one call, row i from ``rngs[i]`` only) run these formulas in one compiled
+(numba) pass over the beams; the methods ``bias_m``, ``std_m``,
+``return_prob`` and ``intensity_mean`` are the same formulas in numpy (for
+plots, fits and tests) and agree with it to floating-point rounding. Each
+call draws from the unit's generator, whatever the data, for a scan of shape
+S: ``random(3 S)`` (u_mix, w_mix, u_side), ``standard_normal(S)`` (n),
+``random(S)`` (u_drop), ``standard_normal(S)`` (n_I), in that order.
+
 With the default profile the bias of every drawable unit stays inside the
 datasheet accuracy band and 2 sigma inside the precision band for every
 surface that returns (see ``envelope``); the nominal unit reads about
@@ -71,9 +80,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
+import numba
 import numpy as np
 import yaml
 
@@ -184,6 +195,11 @@ class NoiseProfile:
     def angles_rad(self) -> np.ndarray:
         """Beam bearings in the laser frame, beam 0 first, CCW."""
         return self.angle_min_rad + self.angle_increment_rad * np.arange(self.n_beams)
+
+    @cached_property
+    def kernel_constants(self) -> np.ndarray:
+        """The scalars the compiled measure kernel reads, computed once per profile."""
+        return _profile_constants(self)
 
     @property
     def full_turn(self) -> bool:
@@ -431,6 +447,13 @@ class SensorUnit:
             intensity_gain=_draw(rng, i.gain, cn),
         )
 
+    @cached_property
+    def kernel_params(self) -> np.ndarray:
+        """This unit's curve parameters in the order the compiled measure kernel reads them (read-only)."""
+        par = np.array([getattr(self, f) for f in _UNIT_FIELDS], dtype=np.float64)
+        par.flags.writeable = False
+        return par
+
     @classmethod
     def nominal(cls, profile: NoiseProfile) -> "SensorUnit":
         """The unit with every parameter at its mean (ripple phase 0)."""
@@ -490,6 +513,8 @@ class SensorUnit:
                 hit: Any = None, rng: np.random.Generator | None = None) -> Measurement:
         """Turn true ranges into what this unit reports.
 
+        Same result as ``measure_many([self], true_m[None], ...)`` row 0.
+
         Args:
             true_m: true ranges (m), shape (..., n_beams) in beam order (the
                 last axis is a scan: neighbours matter for mixed pixels).
@@ -508,85 +533,221 @@ class SensorUnit:
         """
         if rng is None:
             raise SimInputError("SensorUnit.measure: rng is required (one Generator per unit)")
-        d, rho, theta, hit = _prepare(true_m, reflectivity, incidence_rad, hit)
-        prof = self.profile
-        shape = d.shape
-        # Draw a fixed set of variates whatever the data, so one seed gives one sequence.
-        u_mix, w_mix, u_side = rng.random(shape), rng.random(shape), rng.random(shape)
-        n_range, u_drop, n_int = rng.standard_normal(shape), rng.random(shape), rng.standard_normal(shape)
-
-        d_eff, mixed = _mixed_pixels(d, hit, prof, u_mix, w_mix, u_side)
-        d_safe = np.where(hit, d_eff, 1.0)
-        eps = self.std_m(d_safe, rho, theta) * n_range
-        raw = d_safe + self.bias_m(d_safe, rho, theta) + eps
-        debiased = d_safe + eps
-        q = prof.quantum_m
-        if q > 0.0:
-            raw = np.round(raw / q) * q
-            debiased = np.round(debiased / q) * q
-
-        lo, hi = prof.min_range_m, prof.max_range_m
-        keep = hit & (d >= lo) & (d <= hi) & (raw >= lo) & (raw <= hi)
-        keep &= u_drop < self.return_prob(d_safe, rho, theta)
-        inten = self.intensity_mean(d_safe, rho, theta) * (1.0 + prof.intensity.noise_frac * n_int)
-        inten = np.round(np.clip(inten, 0.0, prof.intensity.max_value))
-        return Measurement(
-            ranges_m=np.where(keep, raw, 0.0).astype(np.float32),
-            intensity=np.where(keep, inten, 0.0).astype(np.float32),
-            debiased_m=np.where(keep, np.clip(debiased, lo, hi), 0.0).astype(np.float32),
-            mixed=mixed & keep,
-        )
+        d = np.array(true_m, dtype=np.float64, ndmin=1)[None]
+        m = _measure_units([self], d, reflectivity, incidence_rad, hit, [rng], one_unit=True)
+        return Measurement(m.ranges_m[0], m.intensity[0], m.debiased_m[0], m.mixed[0])
 
 
-def _prepare(true_m: Any, reflectivity: Any, incidence_rad: Any, hit: Any
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Broadcast and validate measure()'s inputs; no-surface beams get safe values."""
-    d = np.array(true_m, dtype=np.float64, ndmin=1)
+def measure_many(units: Sequence[SensorUnit], true_m: Any, reflectivity: Any, incidence_rad: Any,
+                 hit: Any = None, rngs: Sequence[np.random.Generator] | None = None) -> Measurement:
+    """`SensorUnit.measure` for several units at once (one vectorised pass).
+
+    Row i is what ``units[i].measure(true_m[i], ..., rngs[i])`` gives: unit i
+    draws from its own generator only, in the same order as `measure`, so one
+    unit's stream does not depend on the others.
+
+    Args:
+        units: R units sharing one profile.
+        true_m: true ranges (m), shape (R, ..., n_beams).
+        reflectivity, incidence_rad, hit: broadcastable to ``true_m`` (as in `measure`).
+        rngs: R generators, one per unit (required).
+
+    Returns:
+        The `Measurement`, arrays of ``true_m``'s shape.
+
+    Raises:
+        SimInputError: no units, rngs missing or of another length, units with
+            different profiles, ``true_m`` not (R, ...), or bad reflectivity /
+            incidence where a beam hits.
+    """
+    units = list(units)
+    if not units:
+        raise SimInputError("measure_many: units is empty")
+    if rngs is None or len(rngs) != len(units):
+        raise SimInputError(f"measure_many: rngs must give one Generator per unit ({len(units)}), "
+                            f"got {None if rngs is None else len(rngs)}")
+    if any(u.profile is not units[0].profile and u.profile != units[0].profile for u in units[1:]):
+        raise SimInputError("measure_many: all units must share one sensor profile")
+    d = np.asarray(true_m, dtype=np.float64)
+    if d.ndim < 2 or d.shape[0] != len(units):
+        raise SimInputError(f"measure_many: true_m must have shape (R={len(units)}, ..., n_beams), got {d.shape}")
+    return _measure_units(units, d, reflectivity, incidence_rad, hit, list(rngs))
+
+
+_UNIT_FIELDS = ("c0_m", "c1", "c2_per_m", "near_amp_m", "ripple_amp", "ripple_phase_rad",
+                "k_rho_per_m", "k_theta_per_m", "noise_scale", "intensity_gain")
+
+
+def _profile_constants(prof: NoiseProfile) -> np.ndarray:
+    """The profile's scalars in the order `_measure_kernel` reads them (see `NoiseProfile.kernel_constants`)."""
+    b, nz, dp, mp, ip = prof.bias, prof.noise, prof.dropout, prof.mixed_pixel, prof.intensity
+    return np.array([prof.min_range_m, prof.max_range_m, prof.quantum_m, b.reflectivity_ref, b.near_length_m,
+                     2.0 * math.pi / b.ripple_period_m, nz.std_floor_m, nz.std_quad_per_m, nz.dark_gain,
+                     nz.incidence_gain, dp.random_prob, math.log(dp.min_signal), dp.signal_softness,
+                     dp.grazing_deg, dp.grazing_softness_deg, mp.min_jump_m, mp.prob, ip.saturation_range_m,
+                     ip.max_value, ip.noise_frac], dtype=np.float64)
+
+
+@numba.njit(cache=True)
+def _check_kernel(d_in, rho_in, theta_in, hit_in, d):  # pragma: no cover - compiled
+    """Copy the ranges of beams that hit a surface (hit, finite, > 0) into
+    ``d``, 0.0 elsewhere (so ``d > 0`` is the hit mask); return the flat index
+    of the first hit with a bad reflectivity or incidence, else -1."""
+    n_rows, n = d_in.shape
+    half_pi = 0.5 * math.pi
+    for r in range(n_rows):
+        for k in range(n):
+            dk = d_in[r, k]
+            if hit_in[r, k] and math.isfinite(dk) and dk > 0.0:
+                rk, tk = rho_in[r, k], theta_in[r, k]
+                # NaN fails both tests.
+                if not (rk >= 0.0 and rk <= 1.0) or not (tk >= -1e-9 and tk <= half_pi + 1e-9):
+                    return r * n + k
+                d[r, k] = dk
+            else:
+                d[r, k] = 0.0
+    return -1
+
+
+@numba.njit(cache=True)
+def _measure_kernel(d, rho_in, theta_in, rows_per_unit, par, cst, wrap, draws, out, mixed):  # pragma: no cover
+    """Fused model over (M, n) rows; row r belongs to unit r // rows_per_unit.
+
+    ``d`` comes from `_check_kernel`; ``draws`` is (R, 6, rows_per_unit, n):
+    u_mix, w_mix, u_side, n_range, u_drop, n_int. Writes ``out`` (3, M, n):
+    ranges, intensity, debiased (zeros where no return), and ``mixed``. The
+    arithmetic follows `SensorUnit.bias_m`, `std_m`, `return_prob` and
+    `intensity_mean` (sin^2 as 1 - cos^2, the logistic with exp instead of
+    tanh: equal up to floating-point rounding).
+    """
+    lo, hi, q, rho_ref, l_near, k_rip = cst[0], cst[1], cst[2], cst[3], cst[4], cst[5]
+    s_floor, s_quad, g_dark, g_inc = cst[6], cst[7], cst[8], cst[9]
+    p_rand, ln_s_min, w_sig, graze_deg, w_graze = cst[10], cst[11], cst[12], cst[13], cst[14]
+    jump, p_mix, d_sat, i_max, f_int = cst[15], cst[16], cst[17], cst[18], cst[19]
+    n_rows, n = d.shape
+    half_pi = 0.5 * math.pi
+    rad2deg = 180.0 / math.pi
+    can_mix = p_mix > 0.0 and n >= 2
+    for r in range(n_rows):
+        u, j = r // rows_per_unit, r % rows_per_unit
+        c0, c1, c2, a_near, a_rip, phi = par[u, 0], par[u, 1], par[u, 2], par[u, 3], par[u, 4], par[u, 5]
+        k_rho, k_theta, u_sig, gain = par[u, 6], par[u, 7], par[u, 8], par[u, 9]
+        for k in range(n):
+            out[0, r, k] = 0.0
+            out[1, r, k] = 0.0
+            out[2, r, k] = 0.0
+            mixed[r, k] = False
+            dk = d[r, k]
+            if dk <= 0.0 or dk < lo or dk > hi:
+                continue
+            de = dk
+            is_mixed = False
+            if can_mix:
+                kp, kn = k - 1, k + 1
+                if kp < 0:
+                    kp = n - 1 if wrap else -1
+                if kn >= n:
+                    kn = 0 if wrap else -1
+                prev_edge = kp >= 0 and d[r, kp] > 0.0 and abs(d[r, kp] - dk) >= jump
+                next_edge = kn >= 0 and d[r, kn] > 0.0 and abs(d[r, kn] - dk) >= jump
+                if (prev_edge or next_edge) and draws[u, 0, j, k] < p_mix:
+                    is_mixed = True
+                    use_prev = prev_edge and (not next_edge or draws[u, 2, j, k] < 0.5)
+                    other = d[r, kp] if use_prev else d[r, kn]
+                    de = dk + draws[u, 1, j, k] * (other - dk)
+            rho, theta = rho_in[r, k], min(max(theta_in[r, k], 0.0), half_pi)
+            cos_t = math.cos(theta)
+            d2 = de * de
+            rho_cos = rho * cos_t
+            # The return test first: a dropped beam needs no bias. L(z) as
+            # 1 / (1 + e^-z) (half the cost of the tanh form; same value to
+            # rounding); z -> -inf gives 1 / inf = 0.
+            z_sig = (math.log(max(rho_cos / d2, 1e-300)) - ln_s_min) / w_sig
+            z_graze = (graze_deg - theta * rad2deg) / w_graze
+            p_ret = (1.0 - p_rand) / (1.0 + math.exp(-z_sig)) / (1.0 + math.exp(-z_graze))
+            if not draws[u, 4, j, k] < p_ret:
+                continue
+            sin2 = 1.0 - cos_t * cos_t
+            bias = c0 + c1 * de
+            bias += (c2 + k_rho * (rho_ref - rho) + k_theta * sin2) * d2
+            bias += a_near * math.exp((lo - de) / l_near)
+            bias += a_rip * de * math.sin(de * k_rip + phi)
+            dark = 1.0 - rho
+            std = u_sig * (s_floor + s_quad * d2)
+            std *= 1.0 + g_dark * dark * dark
+            std *= 1.0 + g_inc * sin2
+            eps = std * draws[u, 3, j, k]
+            deb = de + eps
+            raw = de + bias
+            raw += eps
+            if q > 0.0:
+                raw = np.rint(raw / q) * q
+                deb = np.rint(deb / q) * q
+            if raw < lo or raw > hi:
+                continue
+            d_int = max(de, d_sat)
+            inten = min(gain * rho_cos / (d_int * d_int), i_max)
+            inten *= 1.0 + f_int * draws[u, 5, j, k]
+            out[0, r, k] = raw
+            out[1, r, k] = np.rint(min(max(inten, 0.0), i_max))
+            out[2, r, k] = min(max(deb, lo), hi)
+            mixed[r, k] = is_mixed
+
+
+def _as_flat(value: Any, dtype: type, shape: tuple[int, ...], flat: tuple[int, int]) -> np.ndarray:
+    """``value`` broadcast to ``shape`` as a C-contiguous (M, n) array (no copy when it already is one)."""
+    # The common case (a scan row from the rig, its shape up to leading 1s), kept cheap.
+    if (type(value) is np.ndarray and value.dtype == dtype and value.flags.c_contiguous and value.ndim
+            and value.shape == shape[len(shape) - value.ndim:] and value.size == flat[0] * flat[1]):
+        return value.reshape(flat)
+    a = np.asarray(value, dtype=dtype)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a).reshape(flat)
+
+
+def _measure_units(units: list[SensorUnit], true_m: np.ndarray, reflectivity: Any, incidence_rad: Any, hit: Any,
+                   rngs: list[np.random.Generator], *, one_unit: bool = False) -> Measurement:
+    """Shared body of `measure` / `measure_many`; ``true_m`` is (R, ..., n) float64.
+
+    ``one_unit``: error messages give beam indices without the unit axis.
+    """
+    prof = units[0].profile
+    shape = true_m.shape
+    n_units, row, n = shape[0], shape[1:], shape[-1]
+    rows_per_unit = math.prod(row[:-1])
+    flat = (n_units * rows_per_unit, n)
     try:
-        rho = np.broadcast_to(np.asarray(reflectivity, dtype=np.float64), d.shape)
-        theta = np.broadcast_to(np.asarray(incidence_rad, dtype=np.float64), d.shape)
-        h = np.ones(d.shape, bool) if hit is None else np.broadcast_to(np.asarray(hit, dtype=bool), d.shape)
+        rho_f = _as_flat(reflectivity, np.float64, shape, flat)
+        theta_f = _as_flat(incidence_rad, np.float64, shape, flat)
+        hit_f = np.ones(flat, bool) if hit is None else _as_flat(hit, np.bool_, shape, flat)
     except ValueError as exc:
-        raise SimInputError(f"measure: reflectivity, incidence_rad and hit must broadcast to true_m {d.shape}") from exc
-    with np.errstate(invalid="ignore"):
-        h = h & np.isfinite(d) & (d > 0.0)
-    bad_rho = h & ~((rho >= 0.0) & (rho <= 1.0))  # also catches NaN
-    if bad_rho.any():
-        i = tuple(int(v) for v in np.argwhere(bad_rho)[0])
-        raise SimInputError(f"measure: reflectivity at beam {i} is {rho[i]!r}; expected a value in [0, 1]")
-    bad_theta = h & ~((theta >= -1e-9) & (theta <= math.pi / 2 + 1e-9))
-    if bad_theta.any():
-        i = tuple(int(v) for v in np.argwhere(bad_theta)[0])
-        raise SimInputError(f"measure: incidence_rad at beam {i} is {theta[i]!r}; expected a value in [0, pi/2]")
-    rho = np.where(h, rho, 0.0)
-    theta = np.where(h, np.clip(theta, 0.0, math.pi / 2), 0.0)
-    return np.where(h, d, 0.0), rho, theta, h
-
-
-def _mixed_pixels(d: np.ndarray, hit: np.ndarray, prof: NoiseProfile, u_mix: np.ndarray,
-                  w_mix: np.ndarray, u_side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Replace some ranges next to depth edges by a value between the two surfaces."""
-    mp = prof.mixed_pixel
-    if mp.prob <= 0.0 or d.shape[-1] < 2:
-        return d, np.zeros(d.shape, bool)
-    wrap = prof.full_turn and d.shape[-1] == prof.n_beams
-    if wrap:
-        prev_d, next_d = np.roll(d, 1, axis=-1), np.roll(d, -1, axis=-1)
-        prev_h, next_h = np.roll(hit, 1, axis=-1), np.roll(hit, -1, axis=-1)
-    else:
-        pad_d = np.zeros(d.shape[:-1] + (1,))
-        pad_h = np.zeros(d.shape[:-1] + (1,), bool)
-        prev_d = np.concatenate([pad_d, d[..., :-1]], axis=-1)
-        next_d = np.concatenate([d[..., 1:], pad_d], axis=-1)
-        prev_h = np.concatenate([pad_h, hit[..., :-1]], axis=-1)
-        next_h = np.concatenate([hit[..., 1:], pad_h], axis=-1)
-    prev_edge = hit & prev_h & (np.abs(prev_d - d) >= mp.min_jump_m)
-    next_edge = hit & next_h & (np.abs(next_d - d) >= mp.min_jump_m)
-    # With edges on both sides, pick one at random.
-    use_prev = prev_edge & (~next_edge | (u_side < 0.5))
-    other = np.where(use_prev, prev_d, next_d)
-    mixed = (prev_edge | next_edge) & (u_mix < mp.prob)
-    return np.where(mixed, d + w_mix * (other - d), d), mixed
+        shown = shape[1:] if one_unit else shape
+        raise SimInputError(f"measure: reflectivity, incidence_rad and hit must broadcast to true_m {shown}") from exc
+    d = np.empty(flat)
+    bad = _check_kernel(np.ascontiguousarray(true_m).reshape(flat), rho_f, theta_f, hit_f, d)
+    if bad >= 0:
+        i = tuple(int(v) for v in np.unravel_index(bad, shape))
+        where = i[1:] if one_unit else i
+        rho_i, theta_i = rho_f.reshape(shape)[i], theta_f.reshape(shape)[i]
+        if not 0.0 <= rho_i <= 1.0:
+            raise SimInputError(f"measure: reflectivity at beam {where} is {rho_i!r}; expected a value in [0, 1]")
+        raise SimInputError(f"measure: incidence_rad at beam {where} is {theta_i!r}; expected a value in [0, pi/2]")
+    # Each unit draws a fixed set of variates whatever the data, in the order
+    # u_mix, w_mix, u_side, n_range, u_drop, n_int, each of its scan shape,
+    # so one seed gives one sequence; filling in place keeps that stream.
+    draws = np.empty((n_units, 6, rows_per_unit, n))
+    for i, g in enumerate(rngs):
+        g.random(out=draws[i, :3])
+        g.standard_normal(out=draws[i, 3])
+        g.random(out=draws[i, 4])
+        g.standard_normal(out=draws[i, 5])
+    par = units[0].kernel_params[None] if n_units == 1 else np.array([u.kernel_params for u in units])
+    out = np.empty((3,) + flat, np.float32)
+    mixed = np.empty(flat, bool)
+    _measure_kernel(d, rho_f, theta_f, rows_per_unit, par, prof.kernel_constants,
+                    prof.full_turn and n == prof.n_beams, draws, out, mixed)
+    return Measurement(out[0].reshape(shape), out[1].reshape(shape), out[2].reshape(shape), mixed.reshape(shape))
 
 
 def noise_free_measure(profile: NoiseProfile, true_m: Any, reflectivity: Any = None,
@@ -651,4 +812,4 @@ def envelope(unit: SensorUnit, distances_m: np.ndarray, *, n_rho: int = 41, n_th
 
 __all__ = ["Dist", "DatasheetBands", "BiasParams", "RandomParams", "DropoutParams", "MixedPixelParams",
            "IntensityParams", "NoiseProfile", "load_profile", "SensorUnit", "Measurement",
-           "noise_free_measure", "envelope"]
+           "measure_many", "noise_free_measure", "envelope"]

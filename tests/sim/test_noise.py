@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim.errors import SimInputError
-from sim.noise import SensorUnit, envelope, load_profile, noise_free_measure
+from sim.noise import SensorUnit, envelope, load_profile, measure_many, noise_free_measure
 
 PROFILE = load_profile("lds01")
 N_SAMPLES = 20_000
@@ -247,3 +247,98 @@ def test_plot_noise_command_reports_a_bad_profile(tmp_path, capsys):
     bad.write_text("n_beams: [1, 2]\n")
     assert main(["plot-noise", "--out", str(tmp_path / "o"), "--profile", str(bad)]) == 2
     assert "bad.yaml" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- batched measure
+
+def _scene(shape, seed=0):
+    """True ranges with NaN / zero / out-of-range beams and depth edges, plus surfaces."""
+    g = np.random.default_rng(seed)
+    d = g.uniform(0.05, 4.0, shape)
+    d[..., 100:140] += 1.0  # a depth edge on each side
+    d[..., ::37] = np.nan
+    d[..., 5::53] = 0.0
+    return d, g.uniform(0.05, 1.0, shape), g.uniform(0.0, math.pi / 2, shape), g.random(shape) < 0.95
+
+
+@pytest.mark.parametrize("row_shape", [(360,), (3, 360), (50,)])
+def test_measure_many_rows_equal_measure_per_unit(row_shape):
+    units = [_unit(s) for s in (20, 21, 22)]
+    d, rho, theta, hit = _scene((3,) + row_shape)
+    many = measure_many(units, d, rho, theta, hit, [np.random.default_rng(s) for s in (7, 8, 9)])
+    assert many.ranges_m.shape == d.shape and many.ranges_m.dtype == np.float32
+    assert (many.ranges_m > 0).mean() > 0.5 and many.mixed.any()
+    for i, (unit, seed) in enumerate(zip(units, (7, 8, 9))):
+        one = unit.measure(d[i], rho[i], theta[i], hit[i], np.random.default_rng(seed))
+        for field in ("ranges_m", "intensity", "debiased_m", "mixed"):
+            np.testing.assert_array_equal(getattr(many, field)[i], getattr(one, field))
+
+
+def test_measure_many_one_units_stream_does_not_depend_on_the_others():
+    d, rho, theta, hit = _scene((2, 360), seed=1)
+    a = measure_many([_unit(1), _unit(2)], d, rho, theta, hit, [np.random.default_rng(5), np.random.default_rng(6)])
+    b = measure_many([_unit(1), _unit(3)], d, rho, theta, hit, [np.random.default_rng(5), np.random.default_rng(99)])
+    np.testing.assert_array_equal(a.ranges_m[0], b.ranges_m[0])
+    np.testing.assert_array_equal(a.intensity[0], b.intensity[0])
+    assert (a.ranges_m[1] != b.ranges_m[1]).mean() > 0.5
+    # Each unit consumed exactly its own scan's draws: 4 uniforms and 2 normals per beam.
+    g, ref = np.random.default_rng(5), np.random.default_rng(5)
+    _unit(1).measure(d[0], rho[0], theta[0], hit[0], g)
+    ref.random(3 * 360), ref.standard_normal(360), ref.random(360), ref.standard_normal(360)
+    assert g.random() == ref.random()
+
+
+def test_compiled_measure_matches_the_documented_formulas():
+    """Same draws in the documented order, model functions of the docstring: same reports."""
+    unit = _unit(30)
+    n = 360
+    d = 0.3 + 2.9 * (0.5 + 0.5 * np.sin(np.arange(n) * 2 * math.pi / n))  # smooth: no depth edges
+    rho = np.linspace(0.05, 1.0, n)
+    theta = np.radians(np.linspace(0.0, 88.0, n))
+    ref_rng = np.random.default_rng(11)
+    m = unit.measure(d, rho, theta, rng=np.random.default_rng(11))
+    ref_rng.random((3, n))
+    n_range, u_drop, n_int = ref_rng.standard_normal(n), ref_rng.random(n), ref_rng.standard_normal(n)
+    raw = np.round((d + unit.bias_m(d, rho, theta) + unit.std_m(d, rho, theta) * n_range) / 0.001) * 0.001
+    keep = (raw >= 0.12) & (raw <= 3.5) & (u_drop < unit.return_prob(d, rho, theta))
+    inten = np.round(np.clip(unit.intensity_mean(d, rho, theta) * (1 + PROFILE.intensity.noise_frac * n_int),
+                             0.0, PROFILE.intensity.max_value))
+    assert 0.3 < keep.mean() < 0.99  # dark and grazing beams drop, the rest return
+    assert not m.mixed.any()
+    np.testing.assert_array_equal(m.ranges_m > 0, keep)
+    diff = np.abs(m.ranges_m.astype(np.float64) - np.where(keep, raw, 0.0))
+    assert diff.max() <= 0.0011 and (diff < 1e-6).mean() > 0.99  # a rare 1 mm rounding flip at most
+    assert np.abs(m.intensity - np.where(keep, inten, 0.0)).max() <= 1.0
+
+
+def test_partial_scan_does_not_wrap_for_mixed_pixels():
+    unit = _unit(8)
+    scan = np.full(40, 1.0)
+    scan[0] = 3.0  # an edge only between beam 0 and beam 1, and between 39 and 0 if it wrapped
+    m = unit.measure(np.tile(scan, (3000, 1)), 0.9, 0.0, rng=np.random.default_rng(2))
+    assert m.mixed[:, 39].sum() == 0 and m.mixed[:, 0].mean() == pytest.approx(0.3, abs=0.05)
+
+
+def test_measure_many_bad_input_is_a_clear_error(tmp_path):
+    units = [_unit(1), _unit(2)]
+    rngs = [np.random.default_rng(0), np.random.default_rng(1)]
+    d = np.full((2, 360), 1.0)
+    with pytest.raises(SimInputError, match="rngs"):
+        measure_many(units, d, 0.5, 0.0, rngs=rngs[:1])
+    with pytest.raises(SimInputError, match=r"shape \(R=2"):
+        measure_many(units, d[:1], 0.5, 0.0, rngs=rngs)
+    with pytest.raises(SimInputError, match="empty"):
+        measure_many([], d, 0.5, 0.0, rngs=[])
+    rho = np.full((2, 360), 0.5)
+    rho[1, 17] = np.nan
+    with pytest.raises(SimInputError, match=r"reflectivity at beam \(1, 17\)"):
+        measure_many(units, d, rho, 0.0, rngs=rngs)
+    with pytest.raises(SimInputError, match="broadcast"):
+        measure_many(units, d, np.full(7, 0.5), 0.0, rngs=rngs)
+    other = load_profile(PROFILE.source)
+    assert other == PROFILE  # an equal profile loaded twice is fine
+    measure_many([units[0], SensorUnit.nominal(other)], d, 0.5, 0.0, rngs=rngs)
+    changed = tmp_path / "other.yaml"
+    changed.write_text(PROFILE.source.read_text().replace("  prob: 0.3", "  prob: 0.2"))
+    with pytest.raises(SimInputError, match="one sensor profile"):
+        measure_many([units[0], SensorUnit.nominal(load_profile(changed))], d, 0.5, 0.0, rngs=rngs)
