@@ -36,6 +36,7 @@ class RunConfig:
         slam_profile: "turtlebot3" (default) or "sick", or a SlamConfig YAML path.
         workers: "process" (one SLAM process per robot) or "local".
         gif: write an animation of the mapping.
+        laps: times each robot drives its (closed) route; long runs use many.
         faults: fault schedule for the env (`sim.faults`: robot_failures, sensor, wheel_slip).
         link: map-sharing link (`cslam.link`: drop_rate, delay_s, range_m).
         env_cfg: extra keyword arguments for `sim.env.parallel_env`.
@@ -55,6 +56,7 @@ class RunConfig:
     workers: str = "process"
     merge_method: str = "ours"
     gif: bool = False
+    laps: int = 1
     faults: dict | None = None
     link: dict | None = None
     env_cfg: dict = field(default_factory=dict)
@@ -70,6 +72,8 @@ class RunConfig:
             raise InputError(f"--duration must be > 0, got {self.max_duration_s}")
         if not (self.merge_every_s > 0):
             raise InputError(f"--merge-every must be > 0, got {self.merge_every_s}")
+        if self.laps < 1:
+            raise InputError(f"--laps must be >= 1, got {self.laps}")
         return self
 
 
@@ -98,7 +102,7 @@ def load_run_config(path: str | Path, **overrides) -> RunConfig:
         raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
     kinds = {"world": str, "robots": int, "particles": int, "ann": str, "max_duration_s": float, "steps": int,
              "merge_every_s": float, "seed": int, "kinematic": bool, "noise": bool, "slam_profile": str,
-             "workers": str, "merge_method": str, "gif": bool, "faults": dict, "link": dict, "env_cfg": dict}
+             "workers": str, "merge_method": str, "gif": bool, "laps": int, "faults": dict, "link": dict, "env_cfg": dict}
     for k, v in data.items():
         kind = kinds[k]
         if v is None and k in ("steps", "faults", "link"):
@@ -128,6 +132,7 @@ class RunData:
     steps: int
     collisions: dict[str, int]
     frames: list = field(default_factory=list)  # (t, {agent: OccupancyMap}, merged or None)
+    rss_mb: list = field(default_factory=list)  # (t, MB of this process + SLAM workers) at each exchange
 
 
 def _link_config(link: dict | None):
@@ -156,6 +161,27 @@ def scan_spec_for(env) -> "object":
     return ScanSpec(np.asarray(env.scan_angles_rad), prof.min_range_m, prof.max_range_m, (x, y, yaw))
 
 
+def default_model_for_sensor(ann: str, profile_name: str) -> str:
+    """`ann` with "default" resolved to the shipped model of the sensor profile.
+
+    The shipped LDS-01 model stays "default"; another profile uses
+    cslam/models/<profile>_default, so a run never corrects one profile's
+    ranges with a model trained for another.
+
+    Raises:
+        InputError: "default" asked for a profile with no shipped model.
+    """
+    from cslam.sensor_model import DEFAULT_MODEL_DIR
+
+    if ann != "default" or profile_name == "lds01":
+        return ann
+    path = DEFAULT_MODEL_DIR.parent / f"{profile_name}_default"
+    if not (path / "config.json").exists():
+        raise InputError(f"--ann: no shipped model for sensor profile {profile_name!r} ({path} missing); "
+                         f"give --ann-model DIR or --no-ann")
+    return str(path)
+
+
 def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData:
     """Run the simulation and the CSLAM pipeline; returns the raw results.
 
@@ -179,6 +205,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
     agents = list(env.agents)
     spec = scan_spec_for(env)
     ann = cfg.ann if cfg.ann not in ("", None) else "none"
+    ann = default_model_for_sensor(ann, env.sensor_profile.name)
     models = load_sensor_model(ann, angles_rad=spec.angles_rad)
     if hasattr(models, "models"):  # one model per robot
         if len(models.models) != len(agents):
@@ -192,8 +219,17 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
     )
     desc = env.robot_desc
     followers = {
-        a: PurePursuit(np.asarray(env.routes[a]), v_max=desc.v_max_mps, w_max=desc.w_max_radps) for a in agents
+        a: PurePursuit(_laps(np.asarray(env.routes[a]), cfg.laps), v_max=desc.v_max_mps, w_max=desc.w_max_radps)
+        for a in agents
     }
+    from cslam.memory import total_rss_mb
+
+    def sample_rss(t_now: float) -> None:
+        pids = [w.process.pid for w in pipeline.slam.values() if hasattr(w, "process")]
+        rss.append((float(t_now), total_rss_mb(pids)))
+
+    rss: list = []
+    sample_rss(0.0)
     truth_t: dict[str, list] = {a: [] for a in agents}
     truth_p: dict[str, list] = {a: [] for a in agents}
     start = {a: np.asarray(infos[a]["pose"], dtype=np.float64) for a in agents}
@@ -228,6 +264,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
             positions = {a: infos[a]["pose"][:2] for a in obs}  # for the radio's range only
             rec = pipeline.step(obs, t, positions)
             if rec is not None:
+                sample_rss(t)
                 if cfg.gif:
                     snaps = pipeline.snapshots()
                     frames.append((t, {a: s.map for a, s in snaps.items()}, rec.result.merged))
@@ -252,8 +289,15 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
         truth_t={a: np.array(v) for a, v in truth_t.items()},
         truth_poses={a: np.array(v).reshape(-1, 3) for a, v in truth_p.items()},
         start_pose_world=start, world_spec=env.world_spec, sim_time_s=t,
-        wall_s=time.perf_counter() - wall0, steps=steps, collisions=collisions, frames=frames,
+        wall_s=time.perf_counter() - wall0, steps=steps, collisions=collisions, frames=frames, rss_mb=rss,
     )
+
+
+def _laps(route: np.ndarray, laps: int) -> np.ndarray:
+    """A closed route driven `laps` times (its first waypoint equals its last)."""
+    if laps <= 1:
+        return route
+    return np.concatenate([route] + [route[1:]] * (laps - 1), axis=0)
 
 
 def truth_raster(spec, resolution_m: float, pad_m: float = 1.0):
@@ -339,10 +383,15 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
     run = {
         "world": data.config.world, "robots": data.config.robots, "particles": data.config.particles,
         "ann": data.config.ann, "seed": data.config.seed, "kinematic": data.config.kinematic,
-        "noise": data.config.noise, "steps": data.steps, "sim_time_s": data.sim_time_s,
+        "noise": data.config.noise, "sensor": str(data.config.env_cfg.get("sensor", "lds01")), "steps": data.steps, "sim_time_s": data.sim_time_s,
         "wall_s": data.wall_s, "real_time_factor": data.sim_time_s / max(data.wall_s, 1e-9),
         "failed_workers": data.result.failed_workers,
         "link": data.result.link_stats,
+        "laps": data.config.laps,
+        "rss_mb_start": data.rss_mb[0][1] if data.rss_mb else float("nan"),
+        "rss_mb_end": data.rss_mb[-1][1] if data.rss_mb else float("nan"),
+        "rss_mb_max": max(r for _, r in data.rss_mb) if data.rss_mb else float("nan"),
+        "rss_mb_samples": [[round(t, 1), round(r, 1)] for t, r in data.rss_mb],
         "faults": data.config.faults or {},
     }
     return {"run": run, "robots": robots, "merged": merged}

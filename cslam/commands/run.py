@@ -30,10 +30,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", dest="slam_profile", default=None, help="SLAM profile (turtlebot3, sick) or a config YAML")
     p.add_argument("--fast", dest="kinematic", action="store_const", const=True, default=None,
                    help="kinematic fast mode of the simulator (no dynamics)")
+    p.add_argument("--sensor", default=None, metavar="PROFILE",
+                   help="sensor profile name (robots/sensors/<name>.yaml) or YAML path (default lds01); "
+                        "--ann then picks cslam/models/<name>_default when it exists")
     p.add_argument("--noise-free", dest="noise", action="store_const", const=False, default=None,
                    help="noise-free sensor (ground-truth ranges)")
     p.add_argument("--local-workers", dest="workers", action="store_const", const="local", default=None,
                    help="run every robot's SLAM in this process")
+    p.add_argument("--laps", type=int, default=None, help="times each robot drives its route (default 1)")
     p.add_argument("--gif", action="store_const", const=True, default=None, help="write mapping.gif")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--seed", type=int, default=None, help="seed of every random generator (default 0)")
@@ -41,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 _FIELDS = ("world", "robots", "particles", "ann", "steps", "max_duration_s", "merge_every_s", "merge_method",
-           "slam_profile", "kinematic", "noise", "workers", "gif", "seed")
+           "slam_profile", "kinematic", "noise", "workers", "gif", "seed", "laps")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -51,6 +55,8 @@ def main(args: argparse.Namespace) -> int:
 
     given = {k: getattr(args, k) for k in _FIELDS if getattr(args, k) is not None}
     cfg = load_run_config(args.config, **given) if args.config else RunConfig(**given).validate()
+    if args.sensor is not None:
+        cfg.env_cfg = {**cfg.env_cfg, "sensor": args.sensor}
     out = prepare_out(args.out)
     data = simulate(cfg, progress=not args.quiet)
     metrics = evaluate(data)
