@@ -57,8 +57,9 @@ def main(args: argparse.Namespace) -> int:
     cfg = load_run_config(args.config, **given) if args.config else RunConfig(**given).validate()
     if args.sensor is not None:
         cfg.env_cfg = {**cfg.env_cfg, "sensor": args.sensor}
-    out = prepare_out(args.out)
+    # The output folder is made only once the run has succeeded: bad input writes nothing.
     data = simulate(cfg, progress=not args.quiet)
+    out = prepare_out(args.out)
     metrics = evaluate(data)
     write_outputs(out, data, metrics)
     summary_figure(out / "summary.png", data, metrics)
