@@ -155,7 +155,8 @@ def bench_rbpf(particle_counts=(30, 100, 300, 600), *, n_processed: int = 20, se
     """The figures `cslam bench` reports for the RBPF.
 
     Returns:
-        {"lds360": [...], "sick180": [...], "map_size": [...], "memory_600_particles_20m": {...}},
+        {"lds360": [...], "sick180": [...], "lds360_climb_lskip4": [...], "map_size": [...],
+        "memory_600_particles_20m": {...}},
         one dict per run (ms per processed scan wall and CPU, map MB, peak RSS MB).
     """
     lds = ScanSpec.lds01()
@@ -165,6 +166,11 @@ def bench_rbpf(particle_counts=(30, 100, 300, 600), *, n_processed: int = 20, se
         out["lds360"].append(time_per_scan(lds, get_profile("turtlebot3"), n, n_processed=n_processed, seed=seed))
         out["sick180"].append(time_per_scan(sick, get_profile("sick"), n, room_m=(20.0, 15.0),
                                             n_processed=n_processed, seed=seed))
+    # Real time at 600 particles needs the coarse climb (matcher.climb_lskip, opt-in).
+    tb3 = get_profile("turtlebot3")
+    coarse = replace(tb3, matcher=replace(tb3.matcher, climb_lskip=4))
+    out["lds360_climb_lskip4"] = [time_per_scan(lds, coarse, n, n_processed=n_processed, seed=seed)
+                                  for n in particle_counts]
     for side in (6.0, 12.0, 20.0):
         r = time_per_scan(lds, get_profile("turtlebot3"), 100, room_m=(side, side), n_processed=n_processed, seed=seed)
         r["room_side_m"] = side

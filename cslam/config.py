@@ -97,6 +97,12 @@ class MatcherConfig:
         iterations: step halvings (`iterations`).
         min_score: below this score the match is refused and odometry kept (`minimumScore`).
         lskip: use every (lskip + 1)-th beam (`lskip`).
+        climb_lskip: during hill climbing use only every (climb_lskip + 1)-th beam;
+            the optimum's score and likelihood are then taken over the full scan
+            (every (lskip + 1)-th beam). 0: climb on the same beams (GMapping).
+        climb_full_levels: with climb_lskip > 0, how many of the last (smallest)
+            step sizes are climbed on the full scan (0 to iterations + 1; 0: only
+            the optimum is scored on the full scan).
         max_urange_m: usable range: longer returns only clear cells up to it (`maxUrange`).
         null_likelihood: per-beam log-likelihood when no hit is near (GMapping's -0.5).
         proposal: "optimum" (the pose the matcher found, as the C++ GMapping does) or
@@ -112,6 +118,8 @@ class MatcherConfig:
     iterations: int = 5
     min_score: float = 0.0
     lskip: int = 0
+    climb_lskip: int = 0
+    climb_full_levels: int = 0
     max_urange_m: float = 80.0
     null_likelihood: float = -0.5
     proposal: str = "optimum"
@@ -122,6 +130,8 @@ class MatcherConfig:
         _int_range("matcher.kernel_size", self.kernel_size, 0, 5)
         _int_range("matcher.iterations", self.iterations, 1, 20)
         _int_range("matcher.lskip", self.lskip, 0, 100)
+        _int_range("matcher.climb_lskip", self.climb_lskip, 0, 100)
+        _int_range("matcher.climb_full_levels", self.climb_full_levels, 0, self.iterations + 1)
         _non_negative("matcher.min_score", self.min_score)
         if self.proposal not in ("optimum", "gaussian"):
             raise InputError(f"matcher.proposal: must be 'optimum' or 'gaussian', got {self.proposal!r}")

@@ -60,7 +60,7 @@ def _grow_pool(pool, refcount, free_stack, n_free, need):
     return new_pool, new_ref, new_free, n_free
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _writable(pool, refcount, free_stack, n_free, table, ty, tx):
     """Make tile (ty, tx) of `table` private (copy on write); returns (k, n_free)."""
     k = table[ty, tx]
@@ -78,7 +78,7 @@ def _writable(pool, refcount, free_stack, n_free, table, ty, tx):
     return k_new, n_free
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _integrate(pool, refcount, free_stack, n_free, tables, particles, shift, ox, oy, res,
                laser_poses, ranges, cosb, sinb, urange):
     """Ray-trace one scan into the maps of `particles` (Bresenham per beam).
@@ -239,6 +239,16 @@ class TiledGrids:
     def resample(self, indices: np.ndarray) -> None:
         """Particle i becomes a copy of old particle indices[i]; maps shared, not copied."""
         self.tables = self.tables[np.asarray(indices)]
+        self.recount()
+
+    def copy_maps(self, sources: np.ndarray) -> None:
+        """Particle i takes particle sources[i]'s map (shared tiles, nothing copied)."""
+        sources = np.asarray(sources)
+        if sources.shape != (self.n_particles,):
+            raise ValueError(f"copy_maps: need one source per particle ({self.n_particles}), got {sources.shape}")
+        if np.array_equal(sources, np.arange(self.n_particles)):
+            return
+        self.tables = self.tables[sources]
         self.recount()
 
     def share_all_from(self, p: int) -> None:

@@ -16,6 +16,16 @@ improves, and stops after `iterations` halvings. A match whose score is below
 likelihood is kept so a Gaussian can be fitted around the optimum (the improved
 proposal of Grisetti 2007).
 
+Speed (measured, see BENCHMARKS.md; the profile showed this file at ~90 % of a
+600-particle update): the per-beam window search is inlined into the scan
+loop and takes one tile lookup when the window and its free-cell neighbours lie
+in one tile (most beams); beam end points in the laser frame are computed once
+per scan; the climber does not re-score the pose it just came from. These
+leave the climb's path unchanged. Optionally (`climb_lskip` > 0) the climb scores
+only every (climb_lskip + 1)-th beam and the optimum is then scored on the full
+scan (optionally polished there, `climb_full_levels`): about 4x faster, but on
+aces it made the filter less robust (see BENCHMARKS.md), so the profiles keep 0.
+
 All loops are numba; particles are matched in parallel (prange) because the
 maps are read-only here.
 """
@@ -31,75 +41,119 @@ from cslam.grid import HITS, SUMX, SUMY, VISITS, tile_of
 FULLNESS = 0.1  # GMapping's m_fullnessThreshold
 FREE_CELL_RATIO = np.sqrt(2.0)  # GMapping's m_freeCellRatio
 MAX_ROUNDS = 200  # bound on hill-climber rounds (each 6 evaluations)
+FLOOR_SHIFT = 1048576.0
+FLOOR_SHIFT_I = 1048576
 
 
-@njit(cache=True)
-def _score_lik(pool, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
-               ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step):
-    """(score, log-likelihood, beams used) of a scan at robot pose (px, py, pth)."""
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _best_d2(pool, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel):
+    """Squared distance from (phx, phy) to the nearest usable mean hit near cell (ihx, ihy); 1e30 if none."""
     mask = (1 << shift) - 1
+    tile = mask + 1
+    best = 1e30
+    lx = ihx & mask
+    ly = ihy & mask
+    # The window, shifted by the free-cell offset, must lie in the cell's tile.
+    x_lo = lx - kernel + min(ifx, 0)
+    x_hi = lx + kernel + max(ifx, 0)
+    y_lo = ly - kernel + min(ify, 0)
+    y_hi = ly + kernel + max(ify, 0)
+    if (ihx >= 0 and ihy >= 0 and x_lo >= 0 and x_hi < tile and y_lo >= 0 and y_hi < tile
+            and (ihy >> shift) < table.shape[0] and (ihx >> shift) < table.shape[1]):
+        # Fast path (most beams): window and free neighbours inside one tile, one table lookup.
+        k = table[ihy >> shift, ihx >> shift]
+        if k < 0:
+            return best
+        bx = ox + (ihx - lx + 0.5) * res  # centre of the tile's cell (0, 0)
+        by = oy + (ihy - ly + 0.5) * res
+        for iy in range(ly - kernel, ly + kernel + 1):
+            for ix in range(lx - kernel, lx + kernel + 1):
+                v = pool[k, iy, ix, VISITS]
+                h = pool[k, iy, ix, HITS]
+                if v <= 0.0 or h <= FULLNESS * v:
+                    continue
+                fv = pool[k, iy + ify, ix + ifx, VISITS]
+                if fv > 0.0 and pool[k, iy + ify, ix + ifx, HITS] >= FULLNESS * fv:
+                    continue
+                ih = 1.0 / h
+                mx = bx + ix * res + pool[k, iy, ix, SUMX] * ih
+                my = by + iy * res + pool[k, iy, ix, SUMY] * ih
+                d2 = (phx - mx) * (phx - mx) + (phy - my) * (phy - my)
+                if d2 < best:
+                    best = d2
+        return best
+    nty = table.shape[0]
+    ntx = table.shape[1]
+    for kx in range(-kernel, kernel + 1):
+        cx = ihx + kx
+        if cx < 0 or (cx >> shift) >= ntx:
+            continue
+        for ky in range(-kernel, kernel + 1):
+            cy = ihy + ky
+            if cy < 0 or (cy >> shift) >= nty:
+                continue
+            k = table[cy >> shift, cx >> shift]
+            if k < 0:
+                continue
+            iy = cy & mask
+            ix = cx & mask
+            v = pool[k, iy, ix, VISITS]
+            h = pool[k, iy, ix, HITS]
+            if v <= 0.0 or h <= FULLNESS * v:
+                continue
+            fx = cx + ifx
+            fy = cy + ify
+            kf = tile_of(table, shift, fx, fy)
+            if kf >= 0:
+                fv = pool[kf, fy & mask, fx & mask, VISITS]
+                if fv > 0.0 and pool[kf, fy & mask, fx & mask, HITS] >= FULLNESS * fv:
+                    continue
+            mx = ox + (cx + 0.5) * res + pool[k, iy, ix, SUMX] / h
+            my = oy + (cy + 0.5) * res + pool[k, iy, ix, SUMY] / h
+            d2 = (phx - mx) ** 2 + (phy - my) ** 2
+            if d2 < best:
+                best = d2
+    return best
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _score_lik(pool, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
+               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step):
+    """(score, log-likelihood, beams used) of a scan at robot pose (px, py, pth).
+
+    `ex`, `ey` are the beam end points in the laser frame (computed once per scan),
+    so a candidate pose costs one rotation per beam.
+    """
     c, s = np.cos(pth), np.sin(pth)
     lx = px + c * lo_x - s * lo_y
     ly = py + s * lo_x + c * lo_y
     lth = pth + lo_th
     cl, sl = np.cos(lth), np.sin(lth)
-    free_delta = res * 1.4142135623730951
     inv = 1.0 / res
+    free_step = 1.4142135623730951  # GMapping's free-cell ratio, in cells
     no_hit = null_l / lsigma
     inv_sigma = 1.0 / sigma
     inv_lsigma = 1.0 / lsigma
-    nty = table.shape[0]
-    ntx = table.shape[1]
     score = 0.0
     lik = 0.0
     used = 0
-    for b in range(0, ranges.shape[0], step):
-        r = ranges[b]
+    for b in range(0, ex.shape[0], step):
+        phx = lx + cl * ex[b] - sl * ey[b]
+        phy = ly + sl * ex[b] + cl * ey[b]
         dx = cosb[b] * cl - sinb[b] * sl
         dy = cosb[b] * sl + sinb[b] * cl
-        phx = lx + r * dx
-        phy = ly + r * dy
         # Map coordinates are positive inside the grid, so int() is floor there.
         gx = (phx - ox) * inv
         gy = (phy - oy) * inv
-        ihx = int(np.floor(gx))
-        ihy = int(np.floor(gy))
-        ifx = int(np.floor(gx - free_delta * dx * inv)) - ihx
-        ify = int(np.floor(gy - free_delta * dy * inv)) - ihy
-        best = 1e30
-        found = False
-        for kx in range(-kernel, kernel + 1):
-            cx = ihx + kx
-            if cx < 0 or (cx >> shift) >= ntx:
-                continue
-            for ky in range(-kernel, kernel + 1):
-                cy = ihy + ky
-                if cy < 0 or (cy >> shift) >= nty:
-                    continue
-                k = table[cy >> shift, cx >> shift]
-                if k < 0:
-                    continue
-                iy = cy & mask
-                ix = cx & mask
-                v = pool[k, iy, ix, VISITS]
-                h = pool[k, iy, ix, HITS]
-                if v <= 0.0 or h <= FULLNESS * v:
-                    continue
-                fx = cx + ifx
-                fy = cy + ify
-                kf = tile_of(table, shift, fx, fy)
-                if kf >= 0:
-                    fv = pool[kf, fy & mask, fx & mask, VISITS]
-                    if fv > 0.0 and pool[kf, fy & mask, fx & mask, HITS] >= FULLNESS * fv:
-                        continue
-                mx = ox + (cx + 0.5) * res + pool[k, iy, ix, SUMX] / h
-                my = oy + (cy + 0.5) * res + pool[k, iy, ix, SUMY] / h
-                d2 = (phx - mx) ** 2 + (phy - my) ** 2
-                if d2 < best:
-                    best = d2
-                    found = True
+        # floor() by truncation of a shifted value: exact for gx > -FLOOR_SHIFT, and any
+        # cell further out is outside the grid either way.
+        ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
+        ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
+        ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
+        ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
+        best = _best_d2(pool, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel)
         used += 1
-        if found:
+        if best < 1e29:
             score += np.exp(-best * inv_sigma)
             lik -= best * inv_lsigma
         else:
@@ -107,14 +161,21 @@ def _score_lik(pool, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
     return score, lik, used
 
 
-@njit(cache=True)
-def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ranges, cosb, sinb,
-           kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik):
-    """GMapping's hill climber from (x0, y0, th0). Returns (x, y, th, score, lik, n_evals)."""
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
+           kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik, n_ev0):
+    """GMapping's hill climber from (x0, y0, th0), scoring every `step`-th beam.
+
+    The neighbour a move came from is not scored again (its score is known to be
+    lower), which saves one evaluation in six without changing the path.
+    Evaluated poses go to ev_pose / ev_lik from index n_ev0 on.
+    Returns (x, y, th, score, lik, n_evals) with score and lik over the beams used,
+    n_evals counting from 0 (so including the n_ev0 already stored).
+    """
     cx, cy, cth = x0, y0, th0
     cur, cur_l, _ = _score_lik(pool, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                               ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step)
-    n_ev = 0
+                               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+    n_ev = n_ev0
     ev_pose[n_ev, 0] = cx
     ev_pose[n_ev, 1] = cy
     ev_pose[n_ev, 2] = cth
@@ -125,14 +186,19 @@ def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, rang
     ad = astep
     refinement = 0
     rounds = 0
+    came_from = -1
     while True:
         if best_score >= cur:
             refinement += 1
             ld *= 0.5
             ad *= 0.5
+            came_from = -1
         best_score = cur
         bx, by, bth, bl = cx, cy, cth, cur_l
+        moved = -1
         for m in range(6):
+            if m == came_from:
+                continue
             tx, ty, tth = cx, cy, cth
             if m == 0:
                 tx += ld
@@ -147,7 +213,7 @@ def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, rang
             else:
                 tth -= ad
             sc, lk, _ = _score_lik(pool, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
-                                   ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+                                   ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
             if n_ev < ev_lik.shape[0]:
                 ev_pose[n_ev, 0] = tx
                 ev_pose[n_ev, 1] = ty
@@ -157,25 +223,55 @@ def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, rang
             if sc > cur:
                 cur = sc
                 bx, by, bth, bl = tx, ty, tth, lk
+                moved = m
         cx, cy, cth, cur_l = bx, by, bth, bl
+        # Moves come in opposite pairs (0, 1), (2, 3), (4, 5).
+        came_from = moved ^ 1 if moved >= 0 else -1
         rounds += 1
         if not (cur > best_score or refinement < iterations) or rounds >= MAX_ROUNDS:
             break
     return cx, cy, cth, cur, cur_l, n_ev
 
 
-@njit(cache=True, parallel=True)
-def _match_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ranges, cosb, sinb,
-               kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, out_pose, out_score,
-               out_lik, out_mean, out_cov, out_nev):
+@njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
+def _match_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
+               kernel, sigma, lsigma, null_l, step, climb_step, full_levels, lstep, astep, iterations,
+               out_pose, out_score, out_lik, out_mean, out_cov, out_nev):
     n = poses.shape[0]
-    max_ev = 6 * MAX_ROUNDS + 1
+    max_ev = 2 * (6 * MAX_ROUNDS + 1)
+    n_full = (ex.shape[0] + step - 1) // step
+    n_climb = (ex.shape[0] + climb_step - 1) // climb_step
+    # Likelihoods of the coarse climb are over fewer beams; scaled to the full scan for the fit.
+    lik_scale = n_full / max(n_climb, 1)
+    coarse = climb_step != step
+    # Coarse climb on the beam subsample over the first step sizes, then the last
+    # `full_levels` step sizes on the full scan: same step schedule as one climb.
+    it_coarse = max(iterations - full_levels, 0)
+    fine = 0.5 ** (it_coarse + 1)
     for p in prange(n):
         ev_pose = np.empty((max_ev, 3))
         ev_lik = np.empty(max_ev)
-        x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1],
-                                        poses[p, 2], lo_x, lo_y, lo_th, ranges, cosb, sinb, kernel, sigma,
-                                        lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik)
+        x, y, th = poses[p, 0], poses[p, 1], poses[p, 2]
+        n_ev = 0
+        if coarse:
+            x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
+                                            ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, climb_step,
+                                            lstep, astep, it_coarse, ev_pose, ev_lik, 0)
+            for j in range(n_ev):
+                ev_lik[j] *= lik_scale
+            if full_levels > 0:
+                x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
+                                                lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step,
+                                                lstep * fine, astep * fine, iterations - it_coarse - 1,
+                                                ev_pose, ev_lik, n_ev)
+            else:
+                # The weight and the min_score test use the full scan at the optimum.
+                sc, lk, _ = _score_lik(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
+                                       ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+        else:
+            x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
+                                            ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step,
+                                            lstep, astep, iterations, ev_pose, ev_lik, 0)
         out_pose[p, 0] = x
         out_pose[p, 1] = y
         out_pose[p, 2] = th
@@ -221,12 +317,12 @@ def _match_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, range
         out_cov[p, 2, 1] = out_cov[p, 1, 2]
 
 
-@njit(cache=True, parallel=True)
-def _lik_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ranges, cosb, sinb,
+@njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
+def _lik_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
              kernel, sigma, lsigma, null_l, step, out_score, out_lik):
     for p in prange(poses.shape[0]):
         sc, lk, _ = _score_lik(pool, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
-                               lo_x, lo_y, lo_th, ranges, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+                               lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
         out_score[p] = sc
         out_lik[p] = lk
 
@@ -263,10 +359,12 @@ class ScanMatcher:
 
     def _beams(self, ranges, cosb, sinb):
         # The matcher uses only returns within the usable range (GMapping's m_usableRange).
+        # End points in the laser frame are computed once per scan, not once per candidate pose.
         keep = ranges < self.config.max_urange_m
-        return (np.ascontiguousarray(ranges[keep], dtype=np.float64),
-                np.ascontiguousarray(cosb[keep], dtype=np.float64),
-                np.ascontiguousarray(sinb[keep], dtype=np.float64))
+        r = np.asarray(ranges, dtype=np.float64)[keep]
+        cb = np.ascontiguousarray(cosb[keep], dtype=np.float64)
+        sb = np.ascontiguousarray(sinb[keep], dtype=np.float64)
+        return np.ascontiguousarray(r * cb), np.ascontiguousarray(r * sb), cb, sb
 
     def match(self, grids, poses: np.ndarray, ranges: np.ndarray, cosb: np.ndarray, sinb: np.ndarray,
               laser_offset=(0.0, 0.0, 0.0)) -> MatchResult:
@@ -282,12 +380,15 @@ class ScanMatcher:
         """
         c = self.config
         _check_poses(grids, poses)
-        r, cb, sb = self._beams(ranges, cosb, sinb)
+        ex, ey, cb, sb = self._beams(ranges, cosb, sinb)
         n = poses.shape[0]
         res = MatchResult(n)
+        step = c.lskip + 1
+        climb_step = max(c.lskip, c.climb_lskip) + 1
         _match_all(grids.pool, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
-                   grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), r, cb, sb,
-                   c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, c.lskip + 1, c.lstep, c.astep,
+                   grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
+                   c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, step, climb_step, c.climb_full_levels,
+                   c.lstep, c.astep,
                    c.iterations, res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals)
         res.poses[:, 2] = (res.poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
         res.mean[:, 2] = (res.mean[:, 2] + np.pi) % (2 * np.pi) - np.pi
@@ -298,11 +399,11 @@ class ScanMatcher:
         """(score, log-likelihood) of the scan at each particle's pose, no search."""
         c = self.config
         _check_poses(grids, poses)
-        r, cb, sb = self._beams(ranges, cosb, sinb)
+        ex, ey, cb, sb = self._beams(ranges, cosb, sinb)
         n = poses.shape[0]
         score = np.empty(n)
         lik = np.empty(n)
         _lik_all(grids.pool, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
-                 grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), r, cb, sb,
+                 grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
                  c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, c.lskip + 1, score, lik)
         return score, lik

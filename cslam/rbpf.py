@@ -12,7 +12,8 @@ One update per laser reading (Grisetti, Stachniss, Burgard 2007; OpenSLAM GMappi
 3. weights are normalised with GMapping's smoothing gain 1 / (ogain * N); when
    N_eff < resample_threshold * N the particles are drawn again (low variance) and
    the weights reset;
-4. the scan is integrated into every surviving particle's map.
+4. the scan is integrated into every surviving particle's map (right after a
+   resampling, once per ancestor, its copies sharing the result).
 
 State lives in arrays over particles, not in particle objects:
 - `poses` (N, 3), `log_weights` (N,) since the last resampling, `weight_sums` (N,)
@@ -129,8 +130,8 @@ class Rbpf:
             self.grids.share_all_from(0)
         else:
             self._correct(r, cb, sb)
-            self._maybe_resample()
-            self.grids.integrate(self._laser_poses(self.poses), r, cb, sb, self.config.matcher.max_urange_m)
+            drawn = self._maybe_resample()
+            self._integrate(r, cb, sb, drawn)
         self._add_nodes(reading)
         self._lin = 0.0
         self._ang = 0.0
@@ -169,7 +170,8 @@ class Rbpf:
         self.log_weights += lik
         self.weight_sums += lik
 
-    def _maybe_resample(self) -> None:
+    def _maybe_resample(self) -> np.ndarray | None:
+        """Resample if N_eff is low; returns the drawn ancestor indices, or None."""
         gain = 1.0 / (self.config.matcher.ogain * self.n)
         w = normalize_log_weights(self.log_weights, gain)
         self.last_neff = neff(w)
@@ -181,6 +183,23 @@ class Rbpf:
             self.grids.resample(idx)
             self.log_weights = np.zeros(self.n)
             self.n_resamples += 1
+            return idx
+        return None
+
+    def _integrate(self, r, cb, sb, drawn: np.ndarray | None) -> None:
+        """Integrate the scan into every map.
+
+        Right after resampling, copies of one ancestor have the same pose and the
+        same map, so the scan is traced once per ancestor and the copies then share
+        the result (same maps as tracing each copy, without the work or the tiles).
+        """
+        urange = self.config.matcher.max_urange_m
+        if drawn is None:
+            self.grids.integrate(self._laser_poses(self.poses), r, cb, sb, urange)
+            return
+        _, first, which = np.unique(drawn, return_index=True, return_inverse=True)
+        self.grids.integrate(self._laser_poses(self.poses[first]), r, cb, sb, urange, first)
+        self.grids.copy_maps(first[which.reshape(-1)])
 
     def _add_nodes(self, reading: int) -> None:
         need = self._n_nodes + self.n

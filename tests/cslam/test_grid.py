@@ -90,3 +90,14 @@ def test_resampled_particles_share_tiles_and_copy_only_on_write():
     g2.resample(np.array([2, 2, 2]))
     assert np.array_equal(g2.channels(0), g2.channels(2))
     assert g2.unique_tiles() == shared  # the original tiles went back to the free list
+
+
+def test_copy_maps_shares_tiles_without_copying():
+    g, _, _ = _one_beam_grid(1.0, n_particles=3)
+    used = g.unique_tiles()
+    g.copy_maps(np.array([0, 0, 0]))
+    assert np.array_equal(g.tables[1], g.tables[0]) and np.array_equal(g.tables[2], g.tables[0])
+    assert g.unique_tiles() == used  # shared, not duplicated
+    assert np.array_equal(g.channels(2), g.channels(0))
+    with pytest.raises(ValueError, match="one source per particle"):
+        g.copy_maps(np.array([0, 0]))

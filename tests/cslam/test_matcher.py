@@ -73,3 +73,41 @@ def test_one_pose_per_map_is_required():
     g = TiledGrids(GridConfig(), 2)
     with pytest.raises(ValueError, match="one"):
         ScanMatcher(MatcherConfig()).likelihood(g, np.zeros((3, 3)), np.ones(1), np.ones(1), np.zeros(1))
+
+
+@pytest.mark.parametrize("full_levels", [0, 1])
+def test_coarse_climb_recovers_offset_and_scores_the_full_scan(full_levels):
+    # Climbing on every 4th beam still finds the pose; the returned score and
+    # likelihood are those of the full scan at the returned pose.
+    spec = ScanSpec.uniform(360, 0.0, np.deg2rad(1.0), 0.12, 8.0)
+    g, (r, c, s) = _map_and_scan(spec, n_particles=2)
+    cfg = MatcherConfig(kernel_size=1, sigma=0.002, max_urange_m=8.0, climb_lskip=3, climb_full_levels=full_levels)
+    starts = np.array([TRUE + [0.2, 0.0, 0.0], TRUE + [0.0, -0.2, np.deg2rad(5)]])
+    res = ScanMatcher(cfg).match(g, starts, r, c, s)
+    assert np.all(np.hypot(*(res.poses[:, :2] - TRUE[:2]).T) < 0.01)
+    assert np.all(np.abs(np.rad2deg(res.poses[:, 2] - TRUE[2])) < 0.5)
+    score, lik = ScanMatcher(cfg).likelihood(g, res.poses, r, c, s)
+    np.testing.assert_allclose(res.score, score, rtol=1e-9)
+    np.testing.assert_allclose(res.log_lik, lik, rtol=1e-9)
+    assert np.all(res.score > 0.9 * r.size)  # over all beams, not a quarter of them
+
+
+def test_window_across_tile_borders_matches_inside_a_tile():
+    # The one-lookup path (window inside one tile) and the general path agree:
+    # the same map shifted by a fraction of a tile gives the same likelihoods.
+    spec = ScanSpec.uniform(180, -np.pi / 2, np.deg2rad(1.0), 0.0, 50.0)
+    g, (r, c, s) = _map_and_scan(spec, n_particles=1)
+    m = ScanMatcher(MatcherConfig())
+    poses = TRUE[None] + np.array([[0.0, 0.0, 0.0], [0.02, -0.01, 0.01], [-0.03, 0.02, -0.02]])
+    base = np.stack(m.likelihood(g.subset(np.zeros(3, int)), poses, r, c, s))
+    for cells in (3, 7, 16):  # move the tile borders under the map by whole cells
+        shift_m = cells * g.res
+        g2 = TiledGrids(GridConfig(resolution_m=0.05, initial_size_m=12.0), 1, centre_xy=(4.013 + shift_m, 3.021))
+        segs = room_segments(8.0, 6.0)
+        rng = np.random.default_rng(5)
+        for d in rng.uniform([-0.5, -0.5, -0.3], [0.5, 0.5, 0.3], (30, 3)):
+            p = compose(TRUE, d)
+            scan = cast_scan(segs, p, spec.angles_rad, spec.max_range_m)
+            g2.integrate(p[None], *returns_of(spec, scan), max_urange_m=spec.max_range_m)
+        got = np.stack(m.likelihood(g2.subset(np.zeros(3, int)), poses, r, c, s))
+        np.testing.assert_allclose(got, base, rtol=1e-5, atol=1e-6)

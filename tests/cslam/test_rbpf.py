@@ -203,3 +203,21 @@ def test_gaussian_proposal_tracks_the_robot(room_log):
     idx, _, poses = f.trajectory_of(f.best_particle)
     err = np.hypot(*(poses[:, :2] - true[idx, :2]).T)
     assert np.all(np.isfinite(poses)) and err.max() < 0.1, err.max()
+
+
+def test_tracing_once_per_ancestor_gives_the_maps_of_tracing_every_copy(room_log):
+    # After resampling, copies of an ancestor share the traced scan; their maps must be
+    # exactly the maps that tracing the scan into each copy separately gives.
+    spec, log = room_log
+    t, true, odom, ranges = log
+    f, flags = _run(spec, log, seed=3, particles=12, n=60, resample_threshold=1.0)  # resample every scan
+    assert f.n_resamples > 0
+    ref = Rbpf(spec, f.config, 3, initial_pose=true[0])
+    ref._integrate = lambda r, cb, sb, drawn: ref.grids.integrate(
+        ref._laser_poses(ref.poses), r, cb, sb, ref.config.matcher.max_urange_m)
+    for k in range(60):
+        ref.update(odom[k], ranges[k], t[k])
+    np.testing.assert_array_equal(ref.poses, f.poses)
+    for p in range(f.n):
+        np.testing.assert_array_equal(ref.grids.channels(p), f.grids.channels(p))
+    assert f.grids.unique_tiles() < ref.grids.unique_tiles()  # and fewer tiles held
