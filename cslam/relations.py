@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from cslam.errors import InputError
+from cslam.io.table import read_rows
 
 
 @dataclass(frozen=True)
@@ -57,27 +58,8 @@ def load_relations(path: str | Path) -> Relations:
             empty file.
     """
     path = Path(path)
-    try:
-        lines = path.read_text(errors="replace").splitlines()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     rows: list[list[float]] = []
-    for lineno, line in enumerate(lines, start=1):
-        tok = line.split()
-        if not tok or tok[0].startswith("#"):
-            continue
-        if len(tok) != 8:
-            raise InputError(f"{path}:{lineno}: relation expects 8 fields (t1 t2 x y z roll pitch yaw), got {len(tok)}")
-        row = []
-        for k, x in enumerate(tok):
-            try:
-                if not x.isascii() or "_" in x:  # Python's float takes `1_0` and Unicode digits
-                    raise ValueError(x)
-                row.append(float(x))
-            except ValueError:
-                raise InputError(f"{path}:{lineno}: field {k + 1} ({x[:20]!r}) is not a number") from None
-        if not all(np.isfinite(row)):
-            raise InputError(f"{path}:{lineno}: non-finite value")
+    for lineno, row in read_rows(path, 8, "t1 t2 x y z roll pitch yaw", "relation"):
         if max(abs(row[4]), abs(row[5]), abs(row[6])) > 1e-9:
             raise InputError(f"{path}:{lineno}: non-planar relation (z, roll, pitch must be 0 for 2-D evaluation)")
         rows.append(row)

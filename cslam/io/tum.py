@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from cslam.errors import InputError
+from cslam.io.table import read_rows
 
 
 def write_tum(path: str | Path, t: np.ndarray, poses: np.ndarray) -> None:
@@ -54,26 +55,8 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             a timestamp that does not increase; an empty file.
     """
     path = Path(path)
-    try:
-        lines = path.read_text(errors="replace").splitlines()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     rows: list[list[float]] = []
-    for lineno, line in enumerate(lines, start=1):
-        tok = line.split()
-        if not tok or tok[0].startswith("#"):
-            continue
-        if len(tok) != 8:
-            raise InputError(f"{path}:{lineno}: TUM line expects 8 fields (t x y z qx qy qz qw), got {len(tok)}")
-        try:
-            row = [float(x) for x in tok]
-            if not line.isascii() or "_" in line:  # what strtod-based tools would misread
-                raise ValueError(line)
-        except ValueError:
-            bad = next(k for k, x in enumerate(tok) if not _is_float(x))
-            raise InputError(f"{path}:{lineno}: field {bad + 1} ({tok[bad][:20]!r}) is not a number") from None
-        if not all(np.isfinite(row)):
-            raise InputError(f"{path}:{lineno}: non-finite value")
+    for lineno, row in read_rows(path, 8, "t x y z qx qy qz qw", "TUM line"):
         qnorm = np.linalg.norm(row[4:8])
         if qnorm < 1e-9:
             raise InputError(f"{path}:{lineno}: zero quaternion")
@@ -89,13 +72,3 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     yaw = np.where(yaw >= np.pi, yaw - 2.0 * np.pi, yaw)  # arctan2 gives (-pi, pi]; keep [-pi, pi)
     return a[:, 0].copy(), np.column_stack([a[:, 1], a[:, 2], yaw])
 
-
-def _is_float(tok: str) -> bool:
-    """A plain number: ASCII, no `_` digit separators (Python's float takes both)."""
-    if not tok.isascii() or "_" in tok:
-        return False
-    try:
-        float(tok)
-    except ValueError:
-        return False
-    return True
