@@ -14,14 +14,18 @@ from cslam.io.tum import read_tum
 def lab_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     rc = cli_main(["run", "--world", "lab", "--robots", "2", "--particles", "15", "--steps", "160",
-                   "--merge-every", "10", "--local-workers", "--quiet", "--seed", "3", "--out", str(out)])
+                   "--merge-every", "10", "--local-workers", "--quiet", "--gif", "--seed", "3", "--out", str(out)])
     assert rc == 0
     return out
 
 
 def test_run_writes_every_output(lab_run):
-    for name in ["metrics.json", "summary.png", "merged.yaml", "merged.pgm", "transforms.json"]:
+    for name in ["metrics.json", "summary.png", "merged.yaml", "merged.pgm", "transforms.json", "mapping.gif"]:
         assert (lab_run / name).is_file(), name
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(lab_run / "mapping.gif")
+    assert len(frames) == 3  # one frame per map exchange: 10, 20, 30 s of a 32 s run
     for agent in ["robot_0", "robot_1"]:
         for name in ["map.yaml", "map.pgm", "trajectory.tum", "ground_truth.tum"]:
             assert (lab_run / agent / name).is_file(), f"{agent}/{name}"
