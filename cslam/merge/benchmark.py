@@ -9,7 +9,12 @@ returns, spurious hits and a slowly drifting pose (slight distortion); free
 space is carved by the rays, so beyond the walls stays unknown, as in a robot's
 map. Map B's frame is rotated by a heading drawn from [0, 360) degrees.
 `plan_source="worlds"` uses `sim.worlds` ground-truth rasters instead (imported
-lazily; the synthetic plans stay the default so `cslam` needs no `sim`).
+lazily; the synthetic plans stay the default so `cslam` needs no `sim`); disk
+and range shrink with a small world so its overlaps stay in 10-80 %.
+
+`rbpf_pairs` takes maps the RBPF built in short simulated runs (`cslam.runner`,
+imported lazily), with the true transform from the robots' start poses and one
+map turned by a random heading; the maps are cached as map_server files.
 
 Success: rotation error <= 1 deg and translation error <= 0.05 m, the
 translation error taken at the centroid of B's known cells (the frame origin
@@ -61,6 +66,10 @@ class MapPair:
     true_b_to_a: np.ndarray
     overlap: float  # known cells in both / known cells of the smaller map
     kind: str  # "overlap", "disjoint" (same plan, apart) or "different" (two plans)
+    source: str = "synthetic"  # where the maps came from: "synthetic", "world:<name>", "rbpf:<run>"
+    # RBPF pairs: the alignment the two maps themselves support nearest the truth
+    # (each SLAM map is a few cm off the world); None where the maps are exact
+    map_b_to_a: np.ndarray | None = None
 
 
 def make_floor_plan(rng: np.random.Generator, size_m: tuple[float, float] = (24.0, 18.0)) -> FloorPlan:
@@ -255,6 +264,7 @@ class RasterPlan:
 
     occ: np.ndarray
     res: float
+    name: str = ""
 
     @property
     def size_m(self) -> tuple[float, float]:
@@ -272,7 +282,7 @@ def load_world_plan(name: str, res: float) -> RasterPlan:
     except ImportError as exc:
         raise ValueError(f"plan_source='worlds' needs sim.worlds ({exc})") from None
     occ, _origin = worlds.rasterize(worlds.load_world(name), res)
-    return RasterPlan(np.asarray(occ, bool), res)
+    return RasterPlan(np.asarray(occ, bool), res, name)
 
 
 def _frame_raster(plan: FloorPlan | RasterPlan, world_to_frame: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
@@ -295,7 +305,7 @@ def _frame_raster(plan: FloorPlan | RasterPlan, world_to_frame: np.ndarray, res:
     return draw_plan(plan, world_to_frame, lo, shape, res), lo
 
 
-def _robot_map(plan: FloorPlan, world_to_frame: np.ndarray, centre_w: np.ndarray, radius: float, res: float, rng: np.random.Generator, damage: bool) -> OccupancyMap:
+def _robot_map(plan: FloorPlan | RasterPlan, world_to_frame: np.ndarray, centre_w: np.ndarray, radius: float, res: float, rng: np.random.Generator, damage: bool, max_range_m: float = 4.0) -> OccupancyMap:
     occ, lo = _frame_raster(plan, world_to_frame, res)
     centre = tf.apply(world_to_frame, centre_w)
     w, h = plan.size_m
@@ -306,7 +316,7 @@ def _robot_map(plan: FloorPlan, world_to_frame: np.ndarray, centre_w: np.ndarray
         return (q[:, 0] > 0.2) & (q[:, 0] < w - 0.2) & (q[:, 1] > 0.2) & (q[:, 1] < h - 0.2)
 
     vps = _viewpoints(occ, lo, res, centre, radius, int(np.clip(radius * 8, 15, 120)), rng, inside)
-    return simulate_map(occ, lo, res, vps, rng, damage=damage)
+    return simulate_map(occ, lo, res, vps, rng, damage=damage, max_range_m=max_range_m)
 
 
 def generate_pairs(
@@ -343,28 +353,46 @@ def generate_pairs(
         attempts += 1
         plan = new_plan()
         w, h = plan.size_m
+        # a shipped world can be far smaller than a synthetic plan (lab is 5 m x 5 m):
+        # shrink the disk and the range so 10-80 % overlap stays reachable there
+        radius = radius_m if not world_plans else min(radius_m, 0.25 * min(w, h))
+        range_m = 4.0 if not world_plans else min(4.0, 0.35 * min(w, h))
         heading = rng.uniform(0, 2 * np.pi)
         frame_b = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), heading])  # world -> B
         frame_a = np.zeros(3)
         true_b_to_a = tf.compose(frame_a, tf.invert(frame_b))
         want_none = rng.random() < no_overlap_fraction
-        mx, my = min(radius_m * 0.6, w / 2), min(radius_m * 0.6, h / 2)
+        mx, my = min(radius * 0.6, w / 2), min(radius * 0.6, h / 2)
         ca = np.array([rng.uniform(mx, w - mx), rng.uniform(my, h - my)])
         kind = "overlap"
         if want_none and rng.random() < 0.5:
             kind = "different"
             plan_b = new_plan()
-            if plan_b is plan and len(world_plans) < 2:
-                plan_b = make_floor_plan(rng, plan_size_m)  # one world only: a synthetic plan is "different"
-            cb = np.array([rng.uniform(0.3 * w, 0.7 * w), rng.uniform(0.3 * h, 0.7 * h)])
+            if plan_b is plan:
+                if len(world_plans) >= 2:  # another shipped world
+                    others = [q for q in world_plans if q is not plan]
+                    plan_b = others[int(rng.integers(len(others)))]
+                elif world_plans:  # one world only: a synthetic plan is "different"
+                    plan_b = make_floor_plan(rng, plan_size_m)
+            wb, hb = plan_b.size_m
+            cb = np.array([rng.uniform(0.3 * wb, 0.7 * wb), rng.uniform(0.3 * hb, 0.7 * hb)])
         else:
             plan_b = plan
             ang = rng.uniform(0, 2 * np.pi)
-            dist = rng.uniform(2 * radius_m + 9.0, 2 * radius_m + 12.0) if want_none else rng.uniform(0.4, 2.0) * radius_m
+            if want_none:
+                far = (2 * radius + 9.0, 2 * radius + 12.0) if not world_plans else (2 * radius + 1.0, max(2 * radius + 1.5, float(np.hypot(w, h))))
+                dist = rng.uniform(*far)
+            else:
+                dist = rng.uniform(0.4, 2.0) * radius
             cb = np.clip(ca + dist * np.array([np.cos(ang), np.sin(ang)]), 1.0, [w - 1.0, h - 1.0])
             kind = "disjoint" if want_none else "overlap"
-        map_a = _robot_map(plan, frame_a, ca, radius_m, res, rng, damage)
-        map_b = _robot_map(plan_b, frame_b, cb, radius_m, res, rng, damage)
+        map_a = _robot_map(plan, frame_a, ca, radius, res, rng, damage, range_m)
+        if plan_b is plan:
+            map_b = _robot_map(plan_b, frame_b, cb, radius, res, rng, damage, range_m)
+        else:
+            wb, hb = plan_b.size_m
+            small = isinstance(plan_b, RasterPlan)
+            map_b = _robot_map(plan_b, frame_b, cb, min(radius_m, 0.25 * min(wb, hb)) if small else radius_m, res, rng, damage, min(4.0, 0.35 * min(wb, hb)) if small else 4.0)
         if map_a.known().sum() < 500 or map_b.known().sum() < 500:
             continue
         if kind == "different":
@@ -376,7 +404,194 @@ def generate_pairs(
             continue
         if kind == "overlap" and not (0.1 <= overlap <= 0.8):
             continue
-        pairs.append(MapPair(len(pairs), map_a, map_b, true_b_to_a, float(overlap), kind))
+        source = "synthetic" if not isinstance(plan, RasterPlan) else f"world:{plan.name}"
+        pairs.append(MapPair(len(pairs), map_a, map_b, true_b_to_a, float(overlap), kind, source))
+    return pairs
+
+
+def rotate_map(grid: OccupancyMap, yaw: float, about_xy: np.ndarray | None = None) -> tuple[OccupancyMap, np.ndarray]:
+    """`grid` turned by `yaw` about a point (default the centroid of its known
+    cells), resampled nearest so cell values stay the map's own.
+
+    Returns:
+        (the turned map, the exact transform old frame -> new frame); a point p of
+        the old frame sits at apply(T, p) in the new one.
+    """
+    if about_xy is None:
+        iy, ix = np.nonzero(grid.known())
+        about_xy = grid.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0) if iy.size else np.zeros(2)
+    r = tf.rot(yaw)
+    c = np.asarray(about_xy, float)
+    old_to_new = np.array([*(c - r @ c), float(tf.wrap_angle(yaw))])
+    res = grid.resolution_m
+    ny, nx = grid.shape
+    o = np.asarray(grid.origin_xy, float)
+    corners = tf.apply(old_to_new, o + np.array([[0, 0], [nx, 0], [nx, ny], [0, ny]], float) * res)
+    lo = np.floor(corners.min(axis=0) / res) * res - res
+    hi = corners.max(axis=0) + res
+    shape = (int(np.ceil((hi[1] - lo[1]) / res)), int(np.ceil((hi[0] - lo[0]) / res)))
+    # cv2 index coords: new idx = (R (o + res (src + 0.5)) + t - lo) / res - 0.5
+    m = np.hstack([r, ((r @ (o + 0.5 * res) + old_to_new[:2] - lo) / res - 0.5)[:, None]])
+    out = cv2.warpAffine(grid.log_odds.astype(np.float32), m, (shape[1], shape[0]), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    return OccupancyMap(out, res, (float(lo[0]), float(lo[1]))), old_to_new
+
+
+def map_consistent_transform(map_a: OccupancyMap, map_b: OccupancyMap, true_b_to_a: np.ndarray) -> np.ndarray:
+    """The truth refined locally on the maps (point-to-plane ICP, wide gate): the
+    best B -> A the maps allow near the true one; the truth where it scores no
+    better (a SLAM map's own error is not the merger's)."""
+    from cslam.merge import render
+    from cslam.merge.refine import IcpRefiner, surface_normals
+
+    (occ_a, free_a), (occ_b, free_b) = render.masks(map_a), render.masks(map_b)
+    pts_b = render.points_of(occ_b, map_b)
+    if len(pts_b) == 0 or not occ_a.any():
+        return np.asarray(true_b_to_a, float)
+    refiner = IcpRefiner(occ_a, map_a.origin_xy, pts_b, map_a.resolution_m, surface_normals(occ_a, free_a), surface_normals(occ_b, free_b), max_points=4000)
+    t, _ = refiner.refine(np.asarray(true_b_to_a, float), iters=20, gate_cells=(6.0, 1.0), passes=2)
+    v = Verifier(map_a, map_b)
+    iy, ix = np.nonzero(map_b.known())
+    rot_d, trans_d = tf.error(t, true_b_to_a, map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0))
+    # a SLAM map is centimetres off, not metres: a refinement that wanders off is a
+    # slide along a featureless overlap, and the truth stays the reference
+    near = rot_d <= FALSE_ROT_RAD and trans_d <= FALSE_TRANS_M
+    return t if near and v.check(t).rank > v.check(true_b_to_a).rank else np.asarray(true_b_to_a, float)
+
+
+def _simulate_snapshots(world: str, seed: int, robots: int, steps: int, every_s: float, particles: int) -> tuple[dict[float, dict[str, OccupancyMap]], dict[str, np.ndarray]]:
+    """Run the simulator and the RBPF (kinematic, no ANN, local workers) and keep
+    every robot's map at each exchange and at the end, with the true start poses."""
+    from cslam.runner import RunConfig, simulate  # noqa: PLC0415 - pulls in sim and pybullet
+
+    snaps: dict[float, dict[str, OccupancyMap]] = {}
+
+    def keep(rec, pipeline) -> None:
+        snaps[round(float(rec.t), 3)] = {a: s.map for a, s in pipeline.snapshots().items()}
+
+    cfg = RunConfig(world=world, robots=robots, particles=particles, ann="none", kinematic=True, steps=steps,
+                    workers="local", seed=seed, merge_every_s=every_s)
+    data = simulate(cfg, progress=False, on_merge=keep)
+    snaps[round(float(data.sim_time_s), 3)] = {a: data.result.robots[a].map for a in data.agents}
+    return snaps, {a: np.asarray(p, float) for a, p in data.start_pose_world.items()}
+
+
+def _cached_run(cache_dir, world: str, seed: int, robots: int, steps: int, every_s: float, particles: int, times_s: Sequence[float]) -> tuple[dict[float, dict[str, OccupancyMap]], dict[str, np.ndarray]]:
+    """Maps of one RBPF run at `times_s` (and the end), from map_server files under
+    `cache_dir` when an earlier call wrote them, else simulated and written there.
+    Always read back from the files, so a fresh and a cached run score the same."""
+    from pathlib import Path
+
+    from cslam.io.mapserver import load_map, save_map
+
+    # the key names every setting that changes the maps; after a change to the
+    # simulator or the RBPF themselves, delete the folder to regenerate
+    times = "-".join(f"{t:g}" for t in sorted(times_s))
+    run_dir = Path(cache_dir) / f"{world}_r{robots}_s{seed}_n{steps}_p{particles}_t{times}"
+    index = run_dir / "index.json"
+    if not index.is_file():
+        snaps, starts = _simulate_snapshots(world, seed, robots, steps, every_s, particles)
+        end = max(snaps)
+        wanted = sorted({min(snaps, key=lambda t: abs(t - want)) for want in times_s} | {end})
+        run_dir.mkdir(parents=True, exist_ok=True)
+        entries = []
+        for t in wanted:
+            for agent, grid in snaps[t].items():
+                stem = f"{agent}_t{t:07.2f}"
+                save_map(run_dir / stem, grid, mode="scale")
+                entries.append({"t_s": t, "agent": agent, "map": f"{stem}.yaml"})
+        meta = {"world": world, "seed": seed, "robots": robots, "steps": steps, "particles": particles,
+                "start_pose_world": {a: [float(v) for v in p] for a, p in starts.items()}, "maps": entries}
+        tmp = index.with_suffix(".tmp")
+        tmp.write_text(json.dumps(meta, indent=1))
+        tmp.replace(index)  # written last: a run cut short is simulated again
+    meta = json.loads(index.read_text())
+    out: dict[float, dict[str, OccupancyMap]] = {}
+    for e in meta["maps"]:
+        out.setdefault(float(e["t_s"]), {})[e["agent"]] = load_map(run_dir / e["map"])
+    return out, {a: np.asarray(p, float) for a, p in meta["start_pose_world"].items()}
+
+
+def rbpf_pairs(
+    worlds: Sequence[str] = ("lab", "loop", "maze", "office"),
+    seeds: Sequence[int] = (0,),
+    *,
+    cache_dir="out/merge_bench/rbpf_maps",
+    robots: Sequence[int] = (2, 3, 4),
+    steps: int = 300,
+    times_s: Sequence[float] = (30.0,),
+    particles: int = 8,
+    different_pairs: int = 1,
+    min_known_cells: int = 500,
+    seed: int = 0,
+) -> list[MapPair]:
+    """Pairs of maps the RBPF built in simulation, with the true relative transform.
+
+    One short run per (world, seed), robot count cycling through `robots`; at each
+    of `times_s` (nearest exchange) and at the end, every pair of robots gives a
+    pair. Each robot's map frame is its odometry frame, whose world pose is its true
+    start pose, so B -> A is compose(inverse(start_a), start_b). Map B is then
+    turned by a random heading in [0, 360) about its centroid (bookkept exactly),
+    and the overlap is measured with that true transform. Per run,
+    `different_pairs` pairs match its end map against another world's.
+
+    Args:
+        cache_dir: map_server files of each run are kept here; a rerun reads them.
+        seed: draws the extra headings and the cross-world partners.
+
+    Returns:
+        Pairs with kind "overlap" (any overlap on the truth), "disjoint" (same world,
+        no common cell) or "different" (two worlds), source "rbpf:<run>".
+
+    Raises:
+        ValueError: no worlds or seeds, or a robot count outside 2..4.
+    """
+    if not worlds or not seeds:
+        raise ValueError("rbpf_pairs: give at least one world and one seed")
+    if any(not 2 <= int(n) <= 4 for n in robots):
+        raise ValueError(f"rbpf_pairs: robots must be in 2..4, got {list(robots)}")
+    rng = np.random.default_rng(seed)
+    every_s = float(min(times_s)) if times_s else 10.0
+    pairs: list[MapPair] = []
+    ends: list[tuple[str, OccupancyMap]] = []
+
+    def add(map_a: OccupancyMap, map_b: OccupancyMap, b_to_a: np.ndarray, kind: str, source: str) -> None:
+        if map_a.known().sum() < min_known_cells or map_b.known().sum() < min_known_cells:
+            return
+        turned, old_to_new = rotate_map(map_b, rng.uniform(0, 2 * np.pi))
+        true_b_to_a = tf.compose(b_to_a, tf.invert(old_to_new))
+        overlap, kind_now, consistent = 0.0, kind, None
+        if kind != "different":
+            v = Verifier(map_a, turned).check(true_b_to_a)
+            overlap = v.overlap_fraction
+            kind_now = "overlap" if v.overlap_cells > 0 else "disjoint"
+            if kind_now == "overlap":
+                consistent = map_consistent_transform(map_a, turned, true_b_to_a)
+        pairs.append(MapPair(len(pairs), map_a, turned, true_b_to_a, float(overlap), kind_now, source, consistent))
+
+    k = 0
+    for world in worlds:
+        for s in seeds:
+            n = int(robots[k % len(robots)])
+            k += 1
+            snaps, starts = _cached_run(cache_dir, world, int(s), n, steps, every_s, particles, times_s)
+            name = f"{world}_r{n}_s{s}"
+            for t in sorted(snaps):
+                agents = sorted(snaps[t])
+                for i, a in enumerate(agents):
+                    for b in agents[i + 1:]:
+                        b_to_a = tf.compose(tf.invert(starts[a]), starts[b])
+                        add(snaps[t][a], snaps[t][b], b_to_a, "overlap", f"rbpf:{name}@{t:.0f}s")
+            end = max(snaps)
+            ends.extend((world, snaps[end][a]) for a in sorted(snaps[end]))
+    for world in worlds:
+        mine = [g for w, g in ends if w == world]
+        others = [g for w, g in ends if w != world]
+        if not others:
+            continue
+        for _ in range(different_pairs):
+            a = mine[int(rng.integers(len(mine)))]
+            b = others[int(rng.integers(len(others)))]
+            add(a, b, np.zeros(3), "different", f"rbpf:{world}-vs-other")
     return pairs
 
 
@@ -384,7 +599,7 @@ def _bin_name(lo: float, hi: float) -> str:
     return "none" if hi == 0 else f"{int(lo * 100)}-{int(hi * 100)}%"
 
 
-def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "mexplore"), seed: int = 0, progress: Callable | None = None) -> dict:
+def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "mexplore"), seed: int = 0, progress: Callable | None = None, bins: Sequence[tuple[float, float]] = OVERLAP_BINS) -> dict:
     """Score merge methods on `pairs`, all in this run.
 
     Returns:
@@ -409,11 +624,21 @@ def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "m
             overlaps = pair.kind == "overlap"
             success = bool(overlaps and res.accepted and rot_err <= SUCCESS_ROT_RAD and trans_err <= SUCCESS_TRANS_M)
             false_merge = bool(res.accepted and (not overlaps or rot_err > FALSE_ROT_RAD or trans_err > FALSE_TRANS_M))
+            extra = {}
+            if pair.map_b_to_a is not None:
+                m_rot, m_trans = tf.error(res.transform, pair.map_b_to_a, centroid)
+                s_rot, s_trans = tf.error(pair.map_b_to_a, pair.true_b_to_a, centroid)
+                extra = {
+                    "map_rot_err_deg": float(np.rad2deg(m_rot)), "map_trans_err_m": m_trans,
+                    "map_success": bool(overlaps and res.accepted and m_rot <= SUCCESS_ROT_RAD and m_trans <= SUCCESS_TRANS_M),
+                    "slam_rot_err_deg": float(np.rad2deg(s_rot)), "slam_trans_err_m": s_trans,
+                }
             rows.append(
                 {
                     "pair": pair.pair_id,
                     "method": method,
                     "kind": pair.kind,
+                    "source": pair.source,
                     "overlap": pair.overlap,
                     "cells": int(pair.map_a.log_odds.size + pair.map_b.log_odds.size) // 2,
                     "accepted": bool(res.accepted),
@@ -428,26 +653,38 @@ def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "m
                     "reason": res.reason,
                     "ms": ms,
                     "cpu_ms": cpu_ms,
+                    **extra,
                 }
             )
-    return {"rows": rows, "summary": summarize(rows, methods)}
+    return {"rows": rows, "summary": summarize(rows, methods, bins)}
 
 
-def summarize(rows: list[dict], methods: Sequence[str]) -> dict:
+def summarize(rows: list[dict], methods: Sequence[str], bins: Sequence[tuple[float, float]] = OVERLAP_BINS) -> dict:
+    """Per method: success and false merges per overlap bin, times.
+
+    Args:
+        bins: (lo, hi) overlap fractions; (0, 0) is the no-overlap set, the last
+            bin includes its upper end.
+    """
     out: dict = {}
+    last_hi = max(hi for _lo, hi in bins)
     for method in methods:
         mine = [r for r in rows if r["method"] == method]
-        s: dict = {"pairs": len(mine)}
-        for lo, hi in OVERLAP_BINS:
+        s: dict = {"pairs": len(mine), "accepted": int(sum(r["accepted"] for r in mine))}
+        for lo, hi in bins:
             if hi == 0:
                 sel = [r for r in mine if r["kind"] != "overlap"]
                 s["none_pairs"] = len(sel)
                 s["none_accepted_pct"] = 100.0 * np.mean([r["accepted"] for r in sel]) if sel else None
                 continue
-            sel = [r for r in mine if r["kind"] == "overlap" and lo <= r["overlap"] < hi + (1e-9 if hi == 0.8 else 0)]
+            sel = [r for r in mine if r["kind"] == "overlap" and lo <= r["overlap"] < hi + (1e-9 if hi == last_hi else 0)]
             name = _bin_name(lo, hi)
             s[f"success_pct_{name}"] = 100.0 * np.mean([r["success"] for r in sel]) if sel else None
             s[f"pairs_{name}"] = len(sel)
+            s[f"false_merges_{name}"] = int(sum(r["false_merge"] for r in sel))
+            if sel and "map_success" in sel[0]:  # against the maps' own best alignment
+                s[f"map_success_pct_{name}"] = 100.0 * np.mean([r["map_success"] for r in sel])
+                s[f"slam_trans_err_m_median_{name}"] = float(np.median([r["slam_trans_err_m"] for r in sel]))
         ge30 = [r for r in mine if r["kind"] == "overlap" and r["overlap"] >= 0.3]
         s["success_pct_ge30"] = 100.0 * np.mean([r["success"] for r in ge30]) if ge30 else None
         s["false_merge_pct"] = 100.0 * np.mean([r["false_merge"] for r in mine]) if mine else None
@@ -484,27 +721,63 @@ def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence
     return out
 
 
-def run_suite(n_pairs: int = 300, seed: int = 0, methods: Sequence[str] = ("ours", "mexplore"), *, growth: bool = True, show_progress: bool = True) -> dict:
-    """Generate the pair set, score every method on it in this run, and
-    (optionally) time growth with map size. What `cslam bench` can call."""
+RBPF_BINS = ((0.0, 0.0), (0.0, 0.1), (0.1, 0.3), (0.3, 0.5), (0.5, 0.8), (0.8, 1.0))
+
+
+def run_suite(
+    n_pairs: int = 300,
+    seed: int = 0,
+    methods: Sequence[str] = ("ours", "mexplore"),
+    *,
+    growth: bool = True,
+    show_progress: bool = True,
+    world_pairs: int = 0,
+    rbpf: bool = False,
+    rbpf_worlds: Sequence[str] = ("lab", "loop", "maze", "office"),
+    rbpf_seeds: Sequence[int] = (0, 1),
+    rbpf_cache_dir="out/merge_bench/rbpf_maps",
+) -> dict:
+    """Generate the pair sets, score every method on each in this run, and
+    (optionally) time growth with map size. What `cslam bench` can call.
+
+    Args:
+        world_pairs: also this many pairs from the shipped worlds' rasters
+            (result["worlds"]); 0 skips them.
+        rbpf: also the pairs of RBPF maps from simulation (result["rbpf"]), their
+            maps cached as map_server files under `rbpf_cache_dir`.
+    """
     progress = None
     if show_progress:
         from tqdm import tqdm
 
-        progress = lambda it: tqdm(it, desc="merge pairs", file=sys.stderr)  # noqa: E731
+        progress = lambda it, desc="merge pairs": tqdm(it, desc=desc, file=sys.stderr)  # noqa: E731
     t0 = time.perf_counter()
     pairs = generate_pairs(n_pairs, seed)
     gen_s = time.perf_counter() - t0
     result = run_benchmark(pairs, methods, seed, progress)
     result["generation_s"] = gen_s
     result["pairs_by_kind"] = {k: sum(p.kind == k for p in pairs) for k in ("overlap", "disjoint", "different")}
+    extra: list[tuple[str, Callable[[], list[MapPair]], Sequence[tuple[float, float]]]] = []
+    if world_pairs > 0:
+        extra.append(("worlds", lambda: generate_pairs(world_pairs, seed, plan_source="worlds", worlds=("lab", "loop", "maze", "office")), OVERLAP_BINS))
+    if rbpf:
+        extra.append(("rbpf", lambda: rbpf_pairs(rbpf_worlds, rbpf_seeds, cache_dir=rbpf_cache_dir, seed=seed), RBPF_BINS))
+    for name, make, bins in extra:
+        t0 = time.perf_counter()
+        set_pairs = make()
+        sub = run_benchmark(set_pairs, methods, seed, (lambda it, n=name: progress(it, f"{n} pairs")) if progress else None, bins)
+        sub["generation_s"] = time.perf_counter() - t0
+        sub["pairs_by_kind"] = {k: sum(p.kind == k for p in set_pairs) for k in ("overlap", "disjoint", "different")}
+        for r in sub["rows"]:
+            r["set"] = name
+        result[name] = sub
     if growth:
         result["time_growth"] = time_growth(methods, seed=seed)
     return result
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m cslam.merge.benchmark --pairs 300 --seed 0 --out out/merge_bench`."""
+    """`python -m cslam.merge.benchmark --pairs 300 --seed 0 --out out/merge_bench [--world-pairs 100] [--rbpf]`."""
     import argparse
     from pathlib import Path
 
@@ -515,13 +788,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--methods", default="ours,mexplore")
     ap.add_argument("--no-growth", action="store_true", help="skip the time-vs-map-size sweep")
+    ap.add_argument("--world-pairs", type=int, default=0, help="also this many pairs from the shipped worlds' rasters")
+    ap.add_argument("--rbpf", action="store_true", help="also pairs of RBPF maps from short simulated runs (cached)")
+    ap.add_argument("--rbpf-seeds", default="0,1", help="simulation seeds, one run per world and seed")
+    ap.add_argument("--rbpf-cache", type=Path, default=None, help="map cache folder (default OUT/rbpf_maps)")
     ap.add_argument("--out", type=Path, default=Path("out/merge_bench"))
     args = ap.parse_args(argv)
+    try:
+        seeds = [int(v) for v in args.rbpf_seeds.split(",") if v.strip()]
+    except ValueError:
+        ap.error(f"--rbpf-seeds: integers separated by commas, got {args.rbpf_seeds!r}")
     out = prepare_out(args.out)
-    result = run_suite(args.pairs, args.seed, [m.strip() for m in args.methods.split(",")], growth=not args.no_growth)
-    write_json(out / "rows.json", result.pop("rows"))
+    cache = args.rbpf_cache or out / "rbpf_maps"
+    result = run_suite(args.pairs, args.seed, [m.strip() for m in args.methods.split(",")], growth=not args.no_growth,
+                       world_pairs=args.world_pairs, rbpf=args.rbpf, rbpf_seeds=seeds, rbpf_cache_dir=cache)
+    rows = result.pop("rows")
+    for name in ("worlds", "rbpf"):
+        if name in result:
+            rows += result[name].pop("rows")
+    write_json(out / "rows.json", rows)
     write_json(out / "metrics.json", result)
-    print(json.dumps(result["summary"], indent=1, default=float))
+    print(json.dumps({k: v["summary"] if k in ("worlds", "rbpf") else v for k, v in result.items() if k in ("summary", "worlds", "rbpf")}, indent=1, default=float))
     return 0
 
 

@@ -243,3 +243,127 @@ def test_merge_command_writes_map_transforms_png(world, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("image: robot_a.pgm\norigin: [0, 0, 0]\n")
     assert main(["merge", str(pa), str(bad), "--out", str(out)]) == 2
+
+
+# --- benchmark sets: the shipped worlds' rasters and RBPF maps -------------------
+
+WORLDS = ("lab", "loop", "maze", "office")
+
+
+@pytest.fixture(scope="module")
+def world_pairs() -> dict[str, list]:
+    return {w: bm.generate_pairs(2, 3, plan_source="worlds", worlds=(w,), no_overlap_fraction=0.0) for w in WORLDS}
+
+
+@pytest.mark.parametrize("name", WORLDS)
+def test_world_pairs_come_from_the_world_raster_with_their_true_transform(world_pairs, name):
+    from sim import worlds
+
+    w_m, h_m = (np.array(worlds.rasterize(worlds.load_world(name), RES)[0].shape[::-1]) * RES)
+    for pair in world_pairs[name]:
+        assert pair.source == f"world:{name}" and pair.kind == "overlap"
+        assert 0.1 <= pair.overlap <= 0.8
+        # map A is drawn in the plan's own frame: its cells lie inside the world
+        iy, ix = np.nonzero(pair.map_a.known())
+        xy = pair.map_a.centres_of(np.stack([ix, iy], axis=1))
+        assert xy.min() > -0.1 and (xy.max(axis=0) < [w_m + 0.1, h_m + 0.1]).all()
+        v = Verifier(pair.map_a, pair.map_b)
+        at_truth = v.check(pair.true_b_to_a)
+        off = v.check(tf.compose(np.array([0.3, 0.0, np.deg2rad(4.0)]), pair.true_b_to_a))
+        assert at_truth.acceptance_index > 0.9
+        assert at_truth.overlap_fraction == pytest.approx(pair.overlap)
+        # 0.3 m and 4 degrees off, walls land on free cells: many more disagree
+        assert at_truth.disagree_cells < 0.01 * at_truth.overlap_cells
+        assert off.disagree_cells > 3 * (at_truth.disagree_cells + 10)
+
+
+def test_world_pairs_are_merged_at_their_true_transform(world_pairs):
+    pair = max(world_pairs["office"], key=lambda p: p.overlap)
+    res = merge_pair(pair.map_a, pair.map_b)
+    assert res.accepted, res.reason
+    rot_err, trans_err = _errors(res.transform, pair.true_b_to_a, pair.map_b)
+    assert rot_err <= ROT_TOL and trans_err <= TRANS_TOL
+
+
+def test_world_pairs_without_overlap_are_disjoint_or_from_another_world():
+    pairs = bm.generate_pairs(3, 2, plan_source="worlds", worlds=("maze", "office"), no_overlap_fraction=1.0)
+    assert len(pairs) == 3 and {p.kind for p in pairs} <= {"disjoint", "different"}
+    assert all(p.overlap == 0.0 for p in pairs)
+    for p in pairs:
+        assert not merge_pair(p.map_a, p.map_b).accepted
+
+
+def test_world_pairs_refuse_an_unknown_world_or_source():
+    with pytest.raises(ValueError, match="nowhere"):
+        bm.generate_pairs(1, 0, plan_source="worlds", worlds=("nowhere",))
+    with pytest.raises(ValueError, match="plan_source"):
+        bm.generate_pairs(1, 0, plan_source="lidar")
+
+
+def test_rotate_map_keeps_the_transform_exact(world):
+    turned, old_to_new = bm.rotate_map(world, np.deg2rad(217.0))
+    assert old_to_new[2] == pytest.approx(float(tf.wrap_angle(np.deg2rad(217.0))))
+    v = Verifier(world, turned)
+    exact = v.check(tf.invert(old_to_new))
+    assert exact.acceptance_index > 0.97 and exact.overlap_fraction > 0.95
+    assert abs(int(turned.known().sum()) - int(world.known().sum())) < 0.05 * world.known().sum()
+    wrong = v.check(tf.compose(np.array([0.0, 0.0, np.deg2rad(3.0)]), tf.invert(old_to_new)))
+    assert wrong.acceptance_index < exact.acceptance_index - 0.05
+
+
+def _in_frame(grid: OccupancyMap, world_to_frame_yaw: float, shift_xy) -> tuple[OccupancyMap, np.ndarray]:
+    """`grid` (world frame) seen in a robot frame; returns the map and the frame's
+    world pose (what the simulator reports as the start pose)."""
+    turned, old_to_new = bm.rotate_map(grid, world_to_frame_yaw)
+    shifted = OccupancyMap(turned.log_odds, RES, (turned.origin_xy[0] + shift_xy[0], turned.origin_xy[1] + shift_xy[1]))
+    world_to_frame = tf.compose(np.array([shift_xy[0], shift_xy[1], 0.0]), old_to_new)
+    return shifted, tf.invert(world_to_frame)
+
+
+def test_rbpf_pairs_use_the_start_poses_and_read_back_from_the_cache(world, tmp_path, monkeypatch):
+    left, right = _crop(world, 0.0, 10.0), _crop(world, 5.0, 16.5)
+    map_a, start_a = _in_frame(left, 0.4, (1.0, -2.0))
+    map_b, start_b = _in_frame(right, -2.1, (-3.0, 0.5))
+    calls = []
+
+    def fake_run(world_name, seed, robots, steps, every_s, particles):
+        calls.append(world_name)
+        return {60.0: {"robot_0": map_a, "robot_1": map_b}}, {"robot_0": start_a, "robot_1": start_b}
+
+    monkeypatch.setattr(bm, "_simulate_snapshots", fake_run)
+    kw = dict(cache_dir=tmp_path / "cache", robots=(2,), times_s=(60.0,), different_pairs=0, seed=4)
+    pairs = bm.rbpf_pairs(("lab",), (0,), **kw)
+    assert calls == ["lab"] and len(pairs) == 1
+    pair = pairs[0]
+    assert pair.kind == "overlap" and pair.source == "rbpf:lab_r2_s0@60s"
+    assert pair.overlap > 0.3
+    v = Verifier(pair.map_a, pair.map_b)
+    assert v.check(pair.true_b_to_a).acceptance_index > 0.97
+    # exact maps: the maps' own best alignment is the truth
+    rot_d, trans_d = _errors(pair.map_b_to_a, pair.true_b_to_a, pair.map_b)
+    assert rot_d <= np.deg2rad(0.2) and trans_d <= 0.01
+    res = merge_pair(pair.map_a, pair.map_b)
+    assert res.accepted, res.reason
+    rot_err, trans_err = _errors(res.transform, pair.true_b_to_a, pair.map_b)
+    assert rot_err <= ROT_TOL and trans_err <= TRANS_TOL
+    # the maps are map_server files now; a second call reads them, simulating nothing
+    assert len(list((tmp_path / "cache").glob("*/*.yaml"))) == 2
+    again = bm.rbpf_pairs(("lab",), (0,), **kw)
+    assert calls == ["lab"]
+    assert np.array_equal(again[0].map_b.log_odds, pair.map_b.log_odds)
+    assert np.allclose(again[0].true_b_to_a, pair.true_b_to_a)
+    with pytest.raises(ValueError, match="robots"):
+        bm.rbpf_pairs(("lab",), (0,), robots=(5,), cache_dir=tmp_path)
+
+
+@pytest.mark.slow
+def test_rbpf_pairs_from_a_real_simulation(tmp_path):
+    pairs = bm.rbpf_pairs(("lab",), (0,), cache_dir=tmp_path, robots=(3,), steps=150, times_s=(15.0,), different_pairs=0)
+    assert len(pairs) == 6  # 3 robot pairs at about 15 s and at the end (30 s)
+    assert {p.kind for p in pairs} == {"overlap"}
+    for p in pairs:
+        at_truth = Verifier(p.map_a, p.map_b).check(p.true_b_to_a)
+        # the RBPF maps of one small room agree at the true transform (SLAM drift aside)
+        assert at_truth.acceptance_index > 0.8, p.source
+    headings = np.rad2deg([p.true_b_to_a[2] for p in pairs]) % 360
+    assert np.ptp(headings) > 90  # random extra headings, not the spawns' own
