@@ -83,7 +83,12 @@ def _run_section(section: str, args: argparse.Namespace) -> dict:
     if section == "merge":
         from cslam.merge.benchmark import run_suite
 
-        return run_suite(40 if quick else 300, seed=args.seed, growth=not quick, show_progress=True)
+        if quick:
+            return run_suite(40, seed=args.seed, growth=False, show_progress=True)
+        # The synthetic set, pairs from the shipped worlds' rasters, and pairs of
+        # maps the RBPF built in simulation (cached under --out/rbpf_maps).
+        return run_suite(300, seed=args.seed, growth=True, show_progress=True, world_pairs=100, rbpf=True,
+                         rbpf_cache_dir=args.out / "rbpf_maps")
     if section == "ann":
         from cslam.ann.bench import bench_inference
 
