@@ -147,6 +147,10 @@ class FilterConfig:
         linear_update: process a scan after this much travel, m (`linearUpdate`).
         angular_update: ... or this much rotation, rad (`angularUpdate`).
         temporal_update: ... or this much time, s; negative disables (`temporalUpdate`).
+        laser_lag_s: how long before its timestamp a scan was taken (a SICK on a
+            serial line is stamped after the transfer); the odometry pose used for
+            a scan is interpolated at t - laser_lag_s between the reading before
+            and this one. 0: the odometry given with the reading is used as is.
     """
 
     particles: int = 30
@@ -154,8 +158,10 @@ class FilterConfig:
     linear_update: float = 1.0
     angular_update: float = 0.5
     temporal_update: float = -1.0
+    laser_lag_s: float = 0.0
 
     def validate(self) -> None:
+        _non_negative("filter.laser_lag_s", self.laser_lag_s)
         _int_range("filter.particles", self.particles, 1, 100_000)
         _in_range("filter.resample_threshold", self.resample_threshold, 0.0, 1.0)
         _non_negative("filter.linear_update", self.linear_update)

@@ -72,6 +72,8 @@ class Rbpf:
         self._reading_t: list[float] = []
         # Update triggers.
         self._odom_last: np.ndarray | None = None
+        self._raw_last: tuple[float, np.ndarray] | None = None  # (t, odometry as given) of the last reading
+        self._scan_odom: list[np.ndarray] = []
         self._lin = 0.0
         self._ang = 0.0
         self._last_update_t = -np.inf
@@ -105,6 +107,8 @@ class Rbpf:
         except ValueError as exc:
             raise InputError(f"Rbpf.update: {exc}") from None
         fc = self.config.filter
+        odom = self._odom_at_scan(odom, float(t))
+        self._scan_odom.append(odom)
         first = self._odom_last is None
         if not first:
             self.poses = self.motion.sample(self.poses, self._odom_last, odom)
@@ -138,6 +142,30 @@ class Rbpf:
         self._last_update_t = float(t)
         self.n_processed += 1
         return True
+
+    def _odom_at_scan(self, odom: np.ndarray, t: float) -> np.ndarray:
+        """Odometry pose when the scan was taken: at t - laser_lag_s.
+
+        Interpolated along the odometry increment from the reading before (a
+        constant-velocity step); held at that reading's pose when the lag is
+        longer than the gap. The first reading and lag 0 keep `odom`.
+        """
+        lag = self.config.filter.laser_lag_s
+        prev = self._raw_last
+        self._raw_last = (t, odom)
+        if lag <= 0.0 or prev is None:
+            return odom
+        t_prev, odom_prev = prev
+        dt = t - t_prev
+        frac = min(max(1.0 - lag / dt, 0.0), 1.0) if dt > 0 else 1.0
+        step = relative(odom_prev[None, :], odom[None, :])[0] * frac
+        return compose(odom_prev[None, :], step[None, :])[0]
+
+    def scan_odometry(self) -> np.ndarray:
+        """(n_readings, 3) odometry pose used for each reading (lag-corrected)."""
+        if not self._scan_odom:
+            return np.zeros((0, 3))
+        return np.array(self._scan_odom)
 
     def _laser_poses(self, poses: np.ndarray) -> np.ndarray:
         return compose(poses, self._laser_offset[None, :])
