@@ -63,7 +63,9 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     idx, _, poses_k = f.trajectory_of(f.best_particle)
-    odom = np.array([r.odom_pose for r in readings], dtype=np.float64)
+    # the odometry the filter used (lag-corrected), so unprocessed readings
+    # extrapolate along the same odometry as the processed ones
+    odom = f.scan_odometry()
     poses = per_reading_poses(idx, poses_k, odom)
     return {
         "rbpf": f,

@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-bad", action="store_true", help="skip malformed lines and count them")
     parser.add_argument("--scan-topic", default="/scan", help="LaserScan topic of a bag (default /scan)")
     parser.add_argument("--odom-topic", default="/odom", help="Odometry topic of a bag (default /odom)")
+    parser.add_argument("--no-odom-repair", action="store_true",
+                        help="keep CARMEN odometry steps logged forward while tv < 0 (default: flip them)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_common(parser, default_out="out/slam_log")
 
@@ -42,7 +44,8 @@ def main(args: argparse.Namespace) -> int:
         if args.particles < 1:
             raise InputError(f"--particles: must be >= 1, got {args.particles}")
         config = config.with_particles(args.particles)
-    log = read_log(args.log, skip_bad=args.skip_bad, scan_topic=args.scan_topic, odom_topic=args.odom_topic)
+    log = read_log(args.log, skip_bad=args.skip_bad, scan_topic=args.scan_topic, odom_topic=args.odom_topic,
+                   repair_reversed_odometry=not args.no_odom_repair)
     out = prepare_out(args.out)
     run = run_filter(log.readings, log.spec, config, seed=args.seed, progress=not args.no_progress)
     f = run["rbpf"]
@@ -58,6 +61,7 @@ def main(args: argparse.Namespace) -> int:
         "scans_read": len(log.readings),
         "scans_processed": f.n_processed,
         "skipped_lines": log.skipped_lines,
+        "odom_reversed_steps_repaired": int(log.stats.get("odom_reversed_steps_repaired", 0)),
         "resamples": f.n_resamples,
         "matches_refused": f.n_match_refused,
         "wall_s": run["wall_s"],

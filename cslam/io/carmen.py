@@ -26,6 +26,24 @@ and mit-csail, 50.0 in aces). `max_range_m` is the smaller of the log's stated
 maximum (PARAM robot_front_laser_max, ROBOTLASER1 max_range) and the largest
 reading in the log, so those values fall on or above it: no-returns by the
 `ScanSpec` rule.
+
+Reversing logged as forward motion (repaired by default): fr079's recorder
+wrote the robot's reversing as forward motion. In 513 of its 8951 ODOM lines
+the translational velocity tv is negative (about -0.5 m/s), yet the logged x, y
+keep moving forward along the heading; the FLASER odometry carries the same
+poses, while the scans and the ground-truth relations agree with reversing
+(flipping those steps cut the RBPF's relation error from 1.85 m to about
+0.35 m at 30 particles). So the reader chains the ODOM increments and negates
+the translation (in the robot frame; the rotation is kept) of every increment
+that points forward along the heading while the tv of the lines at its two
+ends says the robot was reversing (tv < 0 at both, or < 0 at one and <= 0 at
+the other). An increment that already moves backward is left alone, so a log
+that records reversing correctly is untouched; so are logs without ODOM lines
+or with tv never negative (aces). A laser reading's odometry is the repaired
+chain at the last ODOM line at or before it, composed with the step from that
+line to the reading's own odometry (same rule, tv of that line and the next).
+The count is `stats["odom_reversed_steps_repaired"]`; `read_carmen(...,
+repair_reversed_odometry=False)` keeps the logged odometry.
 """
 
 from __future__ import annotations
@@ -90,13 +108,74 @@ def _int_field(tok: str, k: int, what: str) -> int:
     return value
 
 
-def _parse_odom(tok: list[str]) -> tuple[float, np.ndarray]:
+def _parse_odom(tok: list[str]) -> tuple[float, np.ndarray, float]:
+    """(t, pose (3,), tv) of an ODOM line."""
     if len(tok) != 10:
         raise _BadLine(f"ODOM expects 10 fields, got {len(tok)}")
     v = _floats(tok[1:8], 1)
     if not np.all(np.isfinite(v)):
-        raise _BadLine("ODOM has a non-finite pose or timestamp")
-    return float(v[6]), v[:3]
+        raise _BadLine("ODOM has a non-finite pose, velocity or timestamp")
+    return float(v[6]), v[:3], float(v[3])
+
+
+def _reversing(tv_a: np.ndarray, tv_b: np.ndarray) -> np.ndarray:
+    """True where the tv at a step's two ends says the robot was reversing."""
+    return (np.minimum(tv_a, tv_b) < 0.0) & (np.maximum(tv_a, tv_b) <= 0.0)
+
+
+def _forward(start: np.ndarray, end_xy: np.ndarray) -> np.ndarray:
+    """True where the translation from pose `start` (N,3) to `end_xy` (N,2)
+    points forward along start's heading."""
+    d = end_xy - start[:, :2]
+    return d[:, 0] * np.cos(start[:, 2]) + d[:, 1] * np.sin(start[:, 2]) > 0.0
+
+
+def repair_reversed_steps(
+    odom_t: np.ndarray, odom_poses: np.ndarray, odom_tv: np.ndarray, reading_t: np.ndarray, reading_poses: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Flip forward-logged steps taken while tv says reversing (module docstring).
+
+    Negating a step's translation in the robot frame keeps its rotation, so
+    the repaired chain has the logged headings and its positions are the
+    logged start plus the running sum of the world-frame steps, each with the
+    sign of its repair. Poses before the first repair keep their exact values.
+
+    Args:
+        odom_t: (K,) increasing ODOM timestamps.
+        odom_poses: (K,3) logged ODOM poses.
+        odom_tv: (K,) logged translational velocities.
+        reading_t: (N,) laser reading timestamps.
+        reading_poses: (N,3) logged odometry of the readings.
+
+    Returns:
+        (repaired ODOM poses (K,3), repaired reading poses (N,3), number of ODOM steps flipped).
+    """
+    k = odom_t.shape[0]
+    if k < 1:
+        return odom_poses, reading_poses, 0
+    flip = np.zeros(k, dtype=bool)  # flip[i]: the step from line i-1 to line i
+    if k > 1:
+        flip[1:] = _reversing(odom_tv[:-1], odom_tv[1:]) & _forward(odom_poses[:-1], odom_poses[1:, :2])
+    n_flipped = int(flip.sum())
+    sign = np.where(flip, -1.0, 1.0)
+    steps = np.zeros((k, 2))
+    steps[1:] = np.diff(odom_poses[:, :2], axis=0)
+    fixed_odom = odom_poses.copy()
+    fixed_odom[:, :2] = odom_poses[0, :2] + np.cumsum(sign[:, None] * steps, axis=0)
+    touched = np.cumsum(flip) > 0
+    fixed_odom[~touched] = odom_poses[~touched]
+
+    j = np.searchsorted(odom_t, reading_t, side="right") - 1
+    has = j >= 0
+    jj = np.clip(j, 0, k - 1)
+    nxt = np.minimum(jj + 1, k - 1)
+    tail_flip = has & _reversing(odom_tv[jj], odom_tv[nxt]) & _forward(odom_poses[jj], reading_poses[:, :2])
+    tail_sign = np.where(tail_flip, -1.0, 1.0)
+    fixed_read = reading_poses.copy()
+    fixed_read[:, :2] = fixed_odom[jj, :2] + tail_sign[:, None] * (reading_poses[:, :2] - odom_poses[jj, :2])
+    keep = ~(has & (touched[jj] | tail_flip))
+    fixed_read[keep] = reading_poses[keep]
+    return fixed_odom, fixed_read, n_flipped
 
 
 def _parse_flaser(tok: list[str]) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, tuple]:
@@ -203,6 +282,7 @@ def read_carmen(
     skip_bad: bool = False,
     laser: str | None = None,
     max_range_m: float | None = None,
+    repair_reversed_odometry: bool = True,
 ) -> LogData:
     """Read a CARMEN log.
 
@@ -213,6 +293,8 @@ def read_carmen(
         laser: "FLASER", "RLASER" or "ROBOTLASER1"; default the first present
             of ROBOTLASER1, FLASER, RLASER. Other laser lines are ignored.
         max_range_m: no-return threshold; default from the log (module docstring).
+        repair_reversed_odometry: flip odometry steps logged forward while tv
+            says the robot reversed (module docstring); False keeps the log's.
 
     Returns:
         LogData with one reading per laser line.
@@ -259,10 +341,11 @@ def read_carmen(
 
     odom_t: list[float] = []
     odom_p: list[np.ndarray] = []
+    odom_tv: list[float] = []
     duplicates = 0
     for lineno, tok in buckets["ODOM"]:
         try:
-            t, pose = _parse_odom(tok)
+            t, pose, tv = _parse_odom(tok)
         except _BadLine as exc:
             bad.append((lineno, str(exc)))
             continue
@@ -274,6 +357,7 @@ def read_carmen(
             continue
         odom_t.append(t)
         odom_p.append(pose)
+        odom_tv.append(tv)
 
     parse = _parse_robotlaser if laser == "ROBOTLASER1" else _parse_flaser
     parsed: list[tuple[int, tuple]] = []
@@ -337,12 +421,18 @@ def read_carmen(
     offset = _laser_offset(_relative(robot_poses, laser_poses), params, laser)
     spec = ScanSpec(angles, 0.0, float(max_range_m), offset)
 
-    readings = [LaserReading(float(t[i]), ranges[i], robot_poses[i]) for i in range(len(t))]
     odometry = None
+    n_repaired = 0
     if odom_t:
         odom_poses = np.array(odom_p)
         odom_poses[:, 2] = wrap_angle(odom_poses[:, 2])
-        odometry = (np.array(odom_t), odom_poses)
+        odom_times = np.array(odom_t)
+        if repair_reversed_odometry:
+            odom_poses, robot_poses, n_repaired = repair_reversed_steps(
+                odom_times, odom_poses, np.array(odom_tv), t, robot_poses
+            )
+        odometry = (odom_times, odom_poses)
+    readings = [LaserReading(float(t[i]), ranges[i], robot_poses[i]) for i in range(len(t))]
     known = {*LASER_TAGS, "ODOM", "PARAM"}
     ignored = sum(c for tag, c in tags.items() if tag not in known) + sum(
         len(buckets[tg]) for tg in LASER_TAGS if tg != laser
@@ -350,6 +440,7 @@ def read_carmen(
     stats = {f"lines_{tag}": c for tag, c in sorted(tags.items())}
     stats["readings"] = len(readings)
     stats["duplicate_odom_lines"] = duplicates
+    stats["odom_reversed_steps_repaired"] = n_repaired
     return LogData(
         readings=readings,
         spec=spec,

@@ -123,6 +123,7 @@ def read_log(
     odom_topic: str = "/odom",
     tf_topic: str = "/tf_static",
     max_range_m: float | None = None,
+    repair_reversed_odometry: bool = True,
 ) -> LogData:
     """Read a CARMEN log or a ROS 1 / ROS 2 bag.
 
@@ -133,6 +134,9 @@ def read_log(
         scan_topic, odom_topic, tf_topic: bag topics (ignored for CARMEN).
         max_range_m: override the no-return threshold (CARMEN only; default:
             taken from the log).
+        repair_reversed_odometry: CARMEN only: flip odometry steps logged
+            forward while the logged tv says the robot reversed (see
+            `cslam/io/carmen.py`); False keeps the log's odometry.
 
     Returns:
         The log's readings, spec and counts.
@@ -145,7 +149,9 @@ def read_log(
     if kind == "carmen":
         from cslam.io.carmen import read_carmen
 
-        return read_carmen(path, skip_bad=skip_bad, max_range_m=max_range_m)
+        return read_carmen(
+            path, skip_bad=skip_bad, max_range_m=max_range_m, repair_reversed_odometry=repair_reversed_odometry
+        )
     from cslam.io.rosbag import read_bag
 
     return read_bag(path, scan_topic=scan_topic, odom_topic=odom_topic, tf_topic=tf_topic, skip_bad=skip_bad)

@@ -61,6 +61,8 @@ def test_aces_slice_counts_spec_and_values() -> None:
 def test_whole_fr079() -> None:
     data = read_log(DATASETS / "fr079" / "fr079.clf")
     assert len(data.readings) == 4934 and data.skipped_lines == 0
+    # reversing logged as forward motion (module docstring of cslam/io/carmen.py)
+    assert data.stats["odom_reversed_steps_repaired"] == 472
     spec = data.spec
     assert spec.n_beams == 360
     np.testing.assert_allclose(np.rad2deg(spec.angles_rad[[0, 1, 359]]), [-90.0, -89.5, 89.5], atol=1e-9)
@@ -76,6 +78,7 @@ def test_whole_aces() -> None:
     data = read_log(DATASETS / "aces" / "aces.clf")
     assert len(data.readings) == 7374 and data.skipped_lines == 0
     assert data.stats["duplicate_odom_lines"] == 1  # one ODOM line is sent twice, identical
+    assert data.stats["odom_reversed_steps_repaired"] == 0  # aces never reverses
     assert data.spec.n_beams == 180 and data.spec.max_range_m == 50.0
     _check_relations_match(data, DATASETS / "aces" / "aces.relations", 1279)
 
@@ -245,3 +248,97 @@ def test_robotlaser1(tmp_path: Path) -> None:
     bad[2] = bad[2].replace(" 2 0.5 0.5 ", " 3 0.5 0.5 ")  # remission count no longer matches
     with pytest.raises(InputError, match=r"robot2\.clf:3: ROBOTLASER1 with 5 ranges and 3 remissions"):
         read_carmen(_write(tmp_path, bad, "robot2.clf"))
+
+
+# Reversing segment: tv of ODOM lines 0..15 and the robot's true distance along
+# its (constant) heading; lines 7..10 reverse, 6 and 11 stand still.
+_TV = [0.5] * 6 + [0.0] + [-0.5] * 4 + [0.0, 0.0] + [0.5] * 3
+_S_TRUE = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.5, 0.4, 0.3, 0.2, 0.1, 0.0, 0.0, 0.1, 0.2, 0.3]
+_HEADING = 0.5
+
+
+def _s_logged_forward() -> list[float]:
+    """What fr079's recorder wrote: every step's length counted forward."""
+    return list(np.concatenate([[0.0], np.cumsum(np.abs(np.diff(_S_TRUE)))]))
+
+
+def _reversing_log(tmp_path: Path, s_odom: list[float], name: str) -> Path:
+    """ODOM lines at t = 0.2 k with the given distances; a FLASER line between
+    each pair of them, its odometry midway (the robot moves at constant speed)."""
+    c, s = np.cos(_HEADING), np.sin(_HEADING)
+    x0, y0 = 2.0, -1.0
+
+    def pose(d: float) -> tuple:
+        return (x0 + d * c, y0 + d * s, _HEADING)
+
+    lines = []
+    for k, (d, tv) in enumerate(zip(s_odom, _TV)):
+        x, y, th = pose(d)
+        lines.append(f"ODOM {x:.6f} {y:.6f} {th:.6f} {tv:.6f} 0.000000 0.000000 {0.2 * k:.6f} host {0.2 * k:.6f}\n")
+        if k + 1 < len(s_odom):
+            mid = pose(0.5 * (d + s_odom[k + 1]))
+            lines.append(_flaser("FLASER", [1.0, 2.0, 3.0], mid, mid, 0.2 * k + 0.1))
+    return _write(tmp_path, lines, name)
+
+
+def _distance(poses: np.ndarray) -> np.ndarray:
+    """Signed distance along the heading from the start (2, -1)."""
+    return (poses[:, 0] - 2.0) * np.cos(_HEADING) + (poses[:, 1] + 1.0) * np.sin(_HEADING)
+
+
+def test_reversing_logged_forward_is_repaired(tmp_path: Path) -> None:
+    path = _reversing_log(tmp_path, _s_logged_forward(), "fwd.clf")
+    data = read_log(path)
+    # five steps move forward while tv says reversing: 6->7 (0, -0.5) .. 10->11 (-0.5, 0)
+    assert data.stats["odom_reversed_steps_repaired"] == 5
+    _, odom = data.odometry
+    np.testing.assert_allclose(_distance(odom), _S_TRUE, atol=2e-6)
+    true_mid = 0.5 * (np.array(_S_TRUE[:-1]) + np.array(_S_TRUE[1:]))
+    np.testing.assert_allclose(_distance(data.odom_poses), true_mid, atol=2e-6)
+    # the poses stay on the heading's line and the rotation is untouched
+    d_lat = -(data.odom_poses[:, 0] - 2.0) * np.sin(_HEADING) + (data.odom_poses[:, 1] + 1.0) * np.cos(_HEADING)
+    np.testing.assert_allclose(d_lat, 0.0, atol=2e-6)
+    np.testing.assert_array_equal(data.odom_poses[:, 2], _HEADING)
+    # the readings before the first repaired step keep their logged values exactly
+    raw = read_carmen(path, repair_reversed_odometry=False)
+    np.testing.assert_array_equal(data.odom_poses[:6], raw.odom_poses[:6])
+    # the last reading is 0.25 m from the start, not the 1.25 m the log says
+    assert abs(_distance(raw.odom_poses)[-1] - 1.25) < 2e-6 and abs(_distance(data.odom_poses)[-1] - 0.25) < 2e-6
+
+
+def test_repair_can_be_turned_off(tmp_path: Path) -> None:
+    path = _reversing_log(tmp_path, _s_logged_forward(), "fwd.clf")
+    for data in (read_carmen(path, repair_reversed_odometry=False), read_log(path, repair_reversed_odometry=False)):
+        assert data.stats["odom_reversed_steps_repaired"] == 0
+        np.testing.assert_allclose(_distance(data.odometry[1]), _s_logged_forward(), atol=2e-6)
+        s_mid = np.array(_s_logged_forward())
+        np.testing.assert_allclose(_distance(data.odom_poses), 0.5 * (s_mid[:-1] + s_mid[1:]), atol=2e-6)
+
+
+def test_correctly_logged_reversing_is_untouched(tmp_path: Path) -> None:
+    path = _reversing_log(tmp_path, _S_TRUE, "back.clf")
+    data = read_log(path)
+    raw = read_carmen(path, repair_reversed_odometry=False)
+    assert data.stats["odom_reversed_steps_repaired"] == 0
+    np.testing.assert_array_equal(data.odom_poses, raw.odom_poses)
+    np.testing.assert_array_equal(data.odometry[1], raw.odometry[1])
+    np.testing.assert_allclose(_distance(data.odometry[1]), _S_TRUE, atol=2e-6)
+
+
+def test_aces_slice_odometry_not_repaired() -> None:
+    data = read_log(SLICE)
+    raw = read_log(SLICE, repair_reversed_odometry=False)
+    assert data.stats["odom_reversed_steps_repaired"] == 0
+    np.testing.assert_array_equal(data.odom_poses, raw.odom_poses)
+    np.testing.assert_array_equal(data.odometry[1], raw.odometry[1])
+
+
+def test_slam_log_flag_turns_repair_off() -> None:
+    import argparse
+
+    from cslam.commands import slam_log
+
+    parser = argparse.ArgumentParser()
+    slam_log.add_arguments(parser)
+    assert parser.parse_args(["x.clf", "--no-odom-repair"]).no_odom_repair is True
+    assert parser.parse_args(["x.clf"]).no_odom_repair is False
