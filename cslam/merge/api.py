@@ -3,7 +3,9 @@
 Method "ours": hypotheses from the rotation-spectrum + correlation search and
 from ORB features + our RANSAC, all verified on the grids, the best few
 refined by ICP, then accepted only if the winner passes the acceptance
-thresholds and no clearly different alignment does nearly as well.
+thresholds and no clearly different alignment does nearly as well: neither a
+runner-up of the search nor an explicit rival (the winner slid along the wall
+axes or turned by 90/180/270 deg, refined), which repetitive structure makes.
 Method "mexplore": m-explore's estimator and its own confidence rule.
 Either way a rejected pair reports "no reliable overlap yet" and fuses nothing.
 """
@@ -33,6 +35,21 @@ _DISTINCT_TRANS_M = 0.5
 _POLISH_POINTS = 4000
 _POLISH_GATE = (1.5, 0.7)
 _POLISH_ITERS = 6
+# explicit rivals of the winner in repetitive structure (see _rivals, _too_close):
+# on the worlds set they turn 8 / 100 false merges (all in `loop`) into 0
+_RIVAL_STRIDE = 16
+_RIVAL_STEP_CELLS = 3
+_RIVAL_ICP_ITERS = 8
+_RIVAL_PREFILTER = 0.2  # of the winner's rank, before refinement
+_RIVAL_MIN_SHIFT_M = 0.3  # beyond the 0.25 m that makes a merge false
+_RIVAL_MAX_SHIFT_M = 3.0
+_RIVAL_DISTINCT_ROT_RAD = np.deg2rad(3.0)
+_RIVAL_DISTINCT_TRANS_M = 0.2
+_RIVAL_INDEX_MARGIN = 0.005
+_RIVAL_RANK_RATIO = 0.7
+_RIVAL_PASSING_RANK_RATIO = 0.5  # for a rival that passes every threshold itself
+_RIVAL_SEARCHED = 3  # the search's best hypotheses unlike the winner, refined as rivals
+_RIVAL_POINTS = 1000
 
 
 @dataclass
@@ -178,7 +195,77 @@ def merge_pair(
     if runner_up >= _AMBIGUITY_RATIO * best_v.rank:
         reason = f"{NO_OVERLAP}: ambiguous, a different alignment scores {runner_up / best_v.rank:.2f} of the best"
         return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
+    rival_refiner = IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *refiner_normals, max_points=_RIVAL_POINTS)
+    close = [v for v in _rivals(best_t, best_v, occ_a, occ_pts_b, verifier, rival_refiner, grid_a.resolution_m, [t for _, t in scored]) if _too_close(v, best_v)]
+    if close:
+        rival_v = max(close, key=lambda v: v.rank)
+        reason = (
+            f"{NO_OVERLAP}: ambiguous, repetitive structure: a slid or turned alignment scores "
+            f"{rival_v.rank / best_v.rank:.2f} of the best (acceptance index {rival_v.acceptance_index:.3f})"
+        )
+        return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
+
+
+def _rivals(
+    best_t: np.ndarray,
+    best_v: verify.Verification,
+    occ_a: np.ndarray,
+    occ_pts_b: np.ndarray,
+    verifier: verify.Verifier,
+    refiner: IcpRefiner,
+    res_m: float,
+    searched: Sequence[np.ndarray] = (),
+) -> list[verify.Verification]:
+    """Verifications of the explicit rivals of the winner, each refined:
+    slides along A's wall axes and quarter turns (`search.rival_hypotheses`),
+    and the search's own best hypotheses that differ from the winner. Rivals
+    that refine back onto the winner do not count."""
+    centroid_b = occ_pts_b.mean(axis=0)
+    pivot = tf.apply(best_t, centroid_b)
+    index_floor = verify.MIN_ACCEPTANCE - 4 * _RIVAL_INDEX_MARGIN  # the cheap score is noisier
+
+    def cheap_score(t: np.ndarray) -> float:
+        # look first for the rivals _too_close would count: index near acceptance
+        v = verifier.check(t, stride=_RIVAL_STRIDE)
+        return v.rank if v.acceptance_index >= index_floor else 1e-3 * v.rank
+
+    cands = search.rival_hypotheses(
+        best_t, pivot, search.wall_axes(occ_a), cheap_score,
+        _RIVAL_STEP_CELLS * res_m, _RIVAL_MIN_SHIFT_M, _RIVAL_MAX_SHIFT_M,
+    )
+    cands += _distinct(searched, [best_t], centroid_b, _RIVAL_SEARCHED)
+    out: list[verify.Verification] = []
+    for t in cands:
+        if verifier.check(t, stride=_RIVAL_STRIDE).rank < _RIVAL_PREFILTER * best_v.rank:
+            continue  # refinement would not lift it to a contender; skipping it halves the time
+        t_ref, _ = refiner.refine(t, iters=_RIVAL_ICP_ITERS, passes=1)
+        rot_d, trans_d = tf.error(t_ref, best_t, centroid_b)
+        if rot_d <= _RIVAL_DISTINCT_ROT_RAD and trans_d <= _RIVAL_DISTINCT_TRANS_M:
+            continue  # it slid back: the winner is pinned along this direction
+        out.append(verifier.check(t_ref))
+    return out
+
+
+def _distinct(ts: Sequence[np.ndarray], taken: list[np.ndarray], at_xy: np.ndarray, count: int) -> list[np.ndarray]:
+    """The first `count` of `ts` (best first) unlike `taken` and each other."""
+    out: list[np.ndarray] = []
+    for t in ts:
+        if len(out) >= count:
+            break
+        if all(max(tf.error(t, u, at_xy)[0] / _RIVAL_DISTINCT_ROT_RAD, tf.error(t, u, at_xy)[1] / _RIVAL_DISTINCT_TRANS_M) > 1.0 for u in taken + out):
+            out.append(np.asarray(t, dtype=np.float64))
+    return out
+
+
+def _too_close(rival: verify.Verification, best: verify.Verification) -> bool:
+    """A rival makes the winner a guess when it is itself an acceptable merge
+    agreeing as well as the winner (a corridor slides: less overlap, same
+    index, and still explains half its walls), or when it nearly passes and
+    explains nearly as many walls."""
+    if rival.passes() and rival.acceptance_index >= best.acceptance_index - _RIVAL_INDEX_MARGIN:
+        return rival.rank >= _RIVAL_PASSING_RANK_RATIO * best.rank
+    return rival.acceptance_index >= verify.MIN_ACCEPTANCE - _RIVAL_INDEX_MARGIN and rival.rank >= _RIVAL_RANK_RATIO * best.rank
 
 
 def _feature_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, kind: str, rng: np.random.Generator) -> list[np.ndarray]:

@@ -15,6 +15,7 @@ against it. The best peaks over all rotations are the hypotheses.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -22,6 +23,7 @@ from scipy import fft as sfft
 
 from cslam.maps import OccupancyMap
 from cslam.merge import render
+from cslam.merge import transform as tf
 
 
 @dataclass(frozen=True)
@@ -46,9 +48,10 @@ class SearchConfig:
     alpha: float = 0.5
 
 
-def orientation_histogram(occ: np.ndarray, bin_deg: float) -> np.ndarray:
-    """Magnitude-weighted histogram of wall-gradient orientation mod 180 degrees."""
-    img = cv2.GaussianBlur(occ.astype(np.float32), (0, 0), 1.0)
+def orientation_histogram(occ: np.ndarray, bin_deg: float, sigma_cells: float = 1.0) -> np.ndarray:
+    """Magnitude-weighted histogram of wall-gradient orientation mod 180 degrees
+    (a larger `sigma_cells` biases rastered walls less towards the grid axes)."""
+    img = cv2.GaussianBlur(occ.astype(np.float32), (0, 0), sigma_cells)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
     mag = np.hypot(gx, gy)
@@ -60,6 +63,35 @@ def orientation_histogram(occ: np.ndarray, bin_deg: float) -> np.ndarray:
     k = np.exp(-0.5 * (np.arange(-4, 5) / 1.5) ** 2)
     hist = np.convolve(np.concatenate([hist[-4:], hist, hist[:4]]), k / k.sum(), mode="valid")
     return hist.astype(np.float64)
+
+
+def wall_axes(occ: np.ndarray, bin_deg: float = 0.5, min_sep_deg: float = 15.0) -> list[float]:
+    """Dominant wall directions (rad, mod 180 deg) of a map: the strongest
+    gradient orientation, its perpendicular (rooms are mostly rectangular, and
+    a corridor's walls give only one peak), and a second peak if it is neither.
+
+    Returns:
+        Unit-direction angles in [0, pi); empty when the map has no walls.
+    """
+    if not occ.any():
+        return []
+    # the rotation search's 1-cell blur is off by up to 9 deg on a rastered wall;
+    # a slide that far off the wall would leave the corridor
+    hist = orientation_histogram(occ, bin_deg, sigma_cells=3.0)
+    if hist.max() <= 0:
+        return []
+    first = (float(np.argmax(hist)) * np.deg2rad(bin_deg)) % np.pi
+    axes = [first, (first + np.pi / 2) % np.pi]
+    sep = int(round(min_sep_deg / bin_deg))
+    masked = hist.copy()
+    n = hist.size
+    for a in axes:
+        k = int(round(np.rad2deg(a) / bin_deg))
+        masked[np.arange(k - sep, k + sep + 1) % n] = 0.0
+    k2 = int(np.argmax(masked))
+    if masked[k2] >= 0.3 * hist.max():
+        axes.append((k2 * np.deg2rad(bin_deg)) % np.pi)
+    return axes
 
 
 def rotation_candidates(occ_a: np.ndarray, occ_b: np.ndarray, cfg: SearchConfig) -> list[float]:
@@ -142,4 +174,57 @@ def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchCon
         # corner coords: u_A = R u_B + factor * t_coarse; world x = origin + res * u
         xy = oa_xy + res * factor * t_coarse - r @ ob_xy
         out.append((np.array([xy[0], xy[1], float((yaw + np.pi) % (2 * np.pi) - np.pi)]), score))
+    return out
+
+
+def rival_hypotheses(
+    best_t: np.ndarray,
+    pivot_xy: np.ndarray,
+    axes_rad: list[float],
+    score: Callable[[np.ndarray], float],
+    step_m: float,
+    min_shift_m: float = 0.3,
+    max_shift_m: float = 3.0,
+    peaks_per_side: int = 2,
+) -> list[np.ndarray]:
+    """Explicit rivals of an alignment, where repetitive structure would hide them.
+
+    A corridor or a ring of rooms looks the same after a slide along it or a
+    quarter turn, so the search's peaks need not contain the alignment that
+    competes with the winner. Rivals: for each wall axis and each side, the
+    best-scoring 1-D slide of `best_t` by `min_shift_m`..`max_shift_m` (beyond
+    any refinement's reach back to the winner); and `best_t` turned by 90,
+    180 and 270 deg about `pivot_xy` (A's frame).
+
+    Args:
+        best_t: the winning transform B -> A.
+        pivot_xy: where the turns pivot, e.g. B's wall centroid moved into A.
+        axes_rad: slide directions in A's frame (see `wall_axes`).
+        score: cheap score of a transform, higher is better.
+        step_m: slide step (a refinement recovers half a step).
+        peaks_per_side: best slides kept per axis and side, at least
+            `min_shift_m` apart (a ring repeats at more than one period).
+
+    Returns:
+        Unrefined rival transforms (up to 2 x peaks_per_side per axis, then 3 turns).
+    """
+    best_t = np.asarray(best_t, dtype=np.float64)
+    shifts = np.arange(min_shift_m, max_shift_m + 1e-9, step_m)
+    out: list[np.ndarray] = []
+    for phi in axes_rad:
+        d = np.array([np.cos(phi), np.sin(phi)])
+        for sign in (1.0, -1.0):
+            cands = [best_t + np.array([*(sign * s * d), 0.0]) for s in shifts]
+            scores = np.array([score(c) for c in cands])
+            for _ in range(peaks_per_side):
+                k = int(np.argmax(scores))
+                if not np.isfinite(scores[k]):
+                    break
+                out.append(cands[k])
+                scores[np.abs(shifts - shifts[k]) < min_shift_m] = -np.inf
+    pivot = np.asarray(pivot_xy, dtype=np.float64)
+    for k in (1, 2, 3):
+        yaw = k * np.pi / 2
+        turn = np.array([*(pivot - tf.rot(yaw) @ pivot), yaw])
+        out.append(tf.compose(turn, best_t))
     return out

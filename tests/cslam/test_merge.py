@@ -367,3 +367,80 @@ def test_rbpf_pairs_from_a_real_simulation(tmp_path):
         assert at_truth.acceptance_index > 0.8, p.source
     headings = np.rad2deg([p.true_b_to_a[2] for p in pairs]) % 360
     assert np.ptp(headings) > 90  # random extra headings, not the spawns' own
+
+
+# --- repetitive structure: explicit rivals of the winner ---
+
+
+def _corridor(pillars_x_m: np.ndarray) -> OccupancyMap:
+    """A 1 m wide, 14 m long corridor with pillars against its walls at `pillars_x_m`."""
+    ny, nx = int(2.0 / RES), int(14.0 / RES)
+    lo = np.zeros((ny, nx))
+    y0, y1 = int(0.5 / RES), int(1.5 / RES)
+    lo[y0:y1, :] = -3.0
+    lo[y0 - 2 : y0, :] = 3.0
+    lo[y1 : y1 + 2, :] = 3.0
+    for x in pillars_x_m:
+        c = int(x / RES)
+        lo[y0 : y0 + 6, c : c + 4] = 3.0
+        lo[y1 - 6 : y1, c + 10 : c + 14] = 3.0
+    return OccupancyMap(lo, RES, (0.0, 0.0))
+
+
+def test_periodic_corridor_is_ambiguous_and_irregular_one_is_merged():
+    periodic = _corridor(np.arange(0.5, 13.5, 1.2))
+    res = merge_pair(_crop(periodic, 0.0, 9.0), _crop(periodic, 4.0, 13.0))
+    assert not res.accepted and "ambiguous" in res.reason
+    irregular = _corridor(np.cumsum([0.5, 1.3, 0.7, 2.1, 0.9, 1.6, 1.1, 2.4, 0.8, 1.5]))
+    b = _crop(irregular, 4.0, 13.0)
+    res = merge_pair(_crop(irregular, 0.0, 9.0), b)
+    assert res.accepted, res.reason
+    rot_err, trans_err = _errors(res.transform, np.zeros(3), b)
+    assert rot_err <= ROT_TOL and trans_err <= TRANS_TOL
+
+
+@pytest.mark.parametrize(("seed", "index"), [(2, 3), (3, 2)])
+def test_loop_world_wrong_turn_is_caught_by_its_rivals(seed, index, monkeypatch):
+    from cslam.merge import api
+
+    pair = bm.generate_pairs(4, seed, plan_source="worlds", worlds=("loop",), no_overlap_fraction=0.0)[index]
+    res = merge_pair(pair.map_a, pair.map_b)
+    assert not res.accepted
+    assert "repetitive structure" in res.reason
+    rot_err, trans_err = _errors(res.transform, pair.true_b_to_a, pair.map_b)
+    assert rot_err > np.deg2rad(5.0) or trans_err > 0.25  # the winner was indeed wrong
+    # without the rivals the same wrong winner passes every threshold
+    monkeypatch.setattr(api, "_rivals", lambda *a, **k: [])
+    assert merge_pair(pair.map_a, pair.map_b).accepted
+
+
+def test_wall_axes_of_a_rotated_room():
+    from cslam.merge.search import wall_axes
+
+    occ = np.zeros((200, 200), bool)
+    yy, xx = np.mgrid[0:200, 0:200] - 100.0
+    c, s = np.cos(np.deg2rad(30.0)), np.sin(np.deg2rad(30.0))
+    u, v = c * xx + s * yy, -s * xx + c * yy
+    occ[(np.abs(np.abs(u) - 60) < 1.5) & (np.abs(v) < 40) | (np.abs(np.abs(v) - 40) < 1.5) & (np.abs(u) < 60)] = True
+    axes = np.rad2deg(wall_axes(occ))
+    assert len(axes) == 2
+    got = sorted(a % 180 for a in axes)
+    assert got[0] == pytest.approx(30.0, abs=1.0) and got[1] == pytest.approx(120.0, abs=1.0)
+    assert wall_axes(np.zeros((10, 10), bool)) == []
+
+
+def test_rival_hypotheses_find_the_best_slide_and_the_turns():
+    from cslam.merge.search import rival_hypotheses
+
+    best = np.array([1.0, 2.0, 0.3])
+    target = best + np.array([0.0, -1.5, 0.0])  # a repeat 1.5 m down the y axis
+    score = lambda t: -float(np.hypot(*(t[:2] - target[:2])))
+    pivot = np.array([4.0, -1.0])
+    rivals = rival_hypotheses(best, pivot, [0.0, np.pi / 2], score, 0.05, 0.3, 3.0, peaks_per_side=1)
+    assert len(rivals) == 4 + 3
+    assert min(np.hypot(*(r[:2] - target[:2])) for r in rivals[:4]) < 1e-9
+    for k, turned in enumerate(rivals[4:], start=1):
+        assert tf.wrap_angle(turned[2] - best[2] - k * np.pi / 2) == pytest.approx(0.0, abs=1e-9)
+        # a turn about the pivot leaves the point of B that lands on the pivot in place
+        p_b = tf.apply(tf.invert(best), pivot)
+        np.testing.assert_allclose(tf.apply(turned, p_b), pivot, atol=1e-9)
