@@ -163,6 +163,7 @@ def generate_route(
     max_steps: int = 3000,
     beam_stride: int = 1,
     progress: bool = True,
+    profile_name: str = "lds01",
 ) -> AnnDataset:
     """Rows from robots driving each world's routes, then wandering.
 
@@ -174,6 +175,7 @@ def generate_route(
         robots_per_episode: robots in the world at once.
         max_steps: step cap per episode (a robot stuck in a corner ends early).
         beam_stride: keep every k-th scan's rows (less correlated data per row).
+        profile_name: the sensor profile the robots carry (robots/sensors/<name>.yaml).
 
     Returns:
         The data set (one world entry per world).
@@ -185,15 +187,16 @@ def generate_route(
     names = [str(w) for w in worlds]
     bar = _progress(len(names) * units * samples, "route", progress)
     episode = 0
-    profile_name = "lds01"
+    manifest_profile = profile_name
     for w_idx, world in enumerate(names):
         left = units
         while left > 0:
             n_rob = min(robots_per_episode, left)
             ep_seed = int(np.random.SeedSequence([seed, w_idx, episode]).generate_state(1)[0])
-            env = parallel_env(world=world, num_robots=n_rob, seed=ep_seed, kinematic=True, debug_truth=True, world_seed=seed)
+            env = parallel_env(world=world, num_robots=n_rob, seed=ep_seed, kinematic=True, debug_truth=True, world_seed=seed,
+                               sensor=profile_name)
             try:
-                profile_name = env.sensor_profile.name
+                manifest_profile = env.sensor_profile.name
                 obs, infos = env.reset(seed=ep_seed)
                 angles = np.asarray(env.scan_angles_rad, dtype=np.float64)
                 agents = list(env.possible_agents)
@@ -230,4 +233,4 @@ def generate_route(
             left -= n_rob
             episode += 1
     bar.close()
-    return make_dataset(rows, names, profile=profile_name, seed=seed, mode="route")
+    return make_dataset(rows, names, profile=manifest_profile, seed=seed, mode="route")

@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=20000, help="rows (beams) per unit")
     parser.add_argument("--session", type=int, default=0,
                         help="rig mode: calibration session (same units as another session, new poses and noise)")
-    parser.add_argument("--profile", default="lds01", help="sensor profile (rig mode)")
+    parser.add_argument("--profile", default="lds01", help="sensor profile (rig and route modes; default lds01)")
     parser.add_argument("--robots-per-episode", type=int, default=2, help="route mode: robots in a world at once")
     parser.add_argument("--max-steps", type=int, default=3000, help="route mode: step cap per episode")
     parser.add_argument("--import-csv", type=Path, default=None, metavar="CSV",
@@ -57,7 +57,7 @@ def main(args: argparse.Namespace) -> int:
             raise InputError("--worlds: give at least one world name or map YAML")
         ds = generate_route(worlds, units=args.units, samples=args.samples, seed=args.seed,
                             robots_per_episode=args.robots_per_episode, max_steps=args.max_steps,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, profile_name=args.profile)
     out = prepare_out(args.out)
     save_dataset(out, ds)
     man = ds.manifest()
