@@ -106,6 +106,39 @@ def _mse(model: CorrectionMlp, x: torch.Tensor, t: torch.Tensor, chunk: int = 65
     return tot / max(1, x.shape[0])
 
 
+class _EpochLog:
+    """Per-epoch bookkeeping both trainers share: errors, progress, early stopping."""
+
+    def __init__(self, res: TrainResult, model: CorrectionMlp, x_train, t_train, x_val, t_val,
+                 patience: int, progress: Any) -> None:
+        self.res, self.model, self.patience, self.progress = res, model, patience, progress
+        self._data = (x_train, t_train, x_val, t_val)
+        res.train_mse.append(_mse(model, x_train, t_train))
+        res.val_mse.append(_mse(model, x_val, t_val))
+        self.best_val, self.since_best = res.val_mse[0], 0
+
+    def end_epoch(self, epoch: int) -> bool:
+        """Record the epoch's errors; True when validation improved (snapshot the weights)."""
+        x_train, t_train, x_val, t_val = self._data
+        res = self.res
+        res.train_mse.append(_mse(self.model, x_train, t_train))
+        res.val_mse.append(_mse(self.model, x_val, t_val))
+        res.epochs = epoch
+        if self.progress is not None:
+            self.progress(epoch, res.train_mse[-1], res.val_mse[-1])
+        if res.val_mse[-1] < self.best_val - 1e-12:
+            self.best_val, self.since_best, res.best_epoch = res.val_mse[-1], 0, epoch
+            return True
+        self.since_best += 1
+        return False
+
+    def patience_spent(self) -> bool:
+        if self.since_best >= self.patience:
+            self.res.stop_reason = f"validation error not improved for {self.patience} epochs"
+            return True
+        return False
+
+
 def train_lm(
     model: CorrectionMlp,
     x_train: torch.Tensor,
@@ -166,9 +199,8 @@ def train_lm(
             return float(((flat_of.forward(p, xj) - tj) ** 2).mean())
 
     loss = sse(flat)
-    res.train_mse.append(_mse(model, x_train, t_train))
-    res.val_mse.append(_mse(model, x_val, t_val))
-    best_val, best_flat, since_best = res.val_mse[0], flat.clone(), 0
+    log = _EpochLog(res, model, x_train, t_train, x_val, t_val, patience, progress)
+    best_flat = flat.clone()
     mu = float(mu0)
     for epoch in range(1, max_epochs + 1):
         jtj = torch.zeros(n_par, n_par, dtype=flat.dtype)
@@ -201,20 +233,12 @@ def train_lm(
                 break
         res.mu.append(mu)
         flat_of.set(flat)
-        res.train_mse.append(_mse(model, x_train, t_train))
-        res.val_mse.append(_mse(model, x_val, t_val))
-        res.epochs = epoch
-        if progress is not None:
-            progress(epoch, res.train_mse[-1], res.val_mse[-1])
-        if res.val_mse[-1] < best_val - 1e-12:
-            best_val, best_flat, since_best, res.best_epoch = res.val_mse[-1], flat.clone(), 0, epoch
-        else:
-            since_best += 1
+        if log.end_epoch(epoch):
+            best_flat = flat.clone()
         if not took:
             res.stop_reason = f"damping mu exceeded {mu_max:g} (no step lowers the error)"
             break
-        if since_best >= patience:
-            res.stop_reason = f"validation error not improved for {patience} epochs"
+        if log.patience_spent():
             break
     else:
         res.stop_reason = f"max_epochs={max_epochs}"
@@ -249,9 +273,7 @@ def train_adam(
     gen = torch.Generator().manual_seed(int(seed))
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     res = TrainResult("adam")
-    res.train_mse.append(_mse(model, x_train, t_train))
-    res.val_mse.append(_mse(model, x_val, t_val))
-    best_val, since_best = res.val_mse[0], 0
+    log = _EpochLog(res, model, x_train, t_train, x_val, t_val, patience, progress)
     best_state = {k: v.clone() for k, v in model.state_dict().items()}
     n = x_train.shape[0]
     for epoch in range(1, max_epochs + 1):
@@ -262,18 +284,9 @@ def train_adam(
             loss = ((model(x_train[b]) - t_train[b]) ** 2).mean()
             loss.backward()
             opt.step()
-        res.train_mse.append(_mse(model, x_train, t_train))
-        res.val_mse.append(_mse(model, x_val, t_val))
-        res.epochs = epoch
-        if progress is not None:
-            progress(epoch, res.train_mse[-1], res.val_mse[-1])
-        if res.val_mse[-1] < best_val - 1e-12:
-            best_val, since_best, res.best_epoch = res.val_mse[-1], 0, epoch
+        if log.end_epoch(epoch):
             best_state = {k: v.clone() for k, v in model.state_dict().items()}
-        else:
-            since_best += 1
-        if since_best >= patience:
-            res.stop_reason = f"validation error not improved for {patience} epochs"
+        if log.patience_spent():
             break
     else:
         res.stop_reason = f"max_epochs={max_epochs}"
