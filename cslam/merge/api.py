@@ -6,6 +6,10 @@ refined by ICP, then accepted only if the winner passes the acceptance
 thresholds and no clearly different alignment does nearly as well: neither a
 runner-up of the search nor an explicit rival (the winner slid along the wall
 axes or turned by 90/180/270 deg, refined), which repetitive structure makes.
+A contender that disagrees with A at a clearly higher rate than the winner
+(`verify.clearly_more_disagreement`) is told apart by the maps and does not
+count; one against which the winner disagrees clearly more is promoted to
+winner and judged in turn (once).
 Method "mexplore": m-explore's estimator and its own confidence rule.
 Either way a rejected pair reports "no reliable overlap yet" and fuses nothing.
 """
@@ -50,6 +54,9 @@ _RIVAL_RANK_RATIO = 0.7
 _RIVAL_PASSING_RANK_RATIO = 0.5  # for a rival that passes every threshold itself
 _RIVAL_SEARCHED = 3  # the search's best hypotheses unlike the winner, refined as rivals
 _RIVAL_POINTS = 1000
+# a rival whose disagreement rate is higher than the winner's at this level
+# (exact conditional binomial test) is told apart by the maps: not a symmetry
+_RIVAL_SIGNIFICANCE = 1e-3
 
 
 @dataclass
@@ -163,48 +170,123 @@ def merge_pair(
     scored = sorted(((verifier.check(t, stride=4), t) for t in hyps), key=lambda vt: -vt[0].rank)
     (occ_a, free_a), (occ_b, free_b) = render.masks(grid_a), render.masks(grid_b)
     occ_pts_b = render.points_of(occ_b, grid_b)
-    refiner_normals = (surface_normals(occ_a, free_a), surface_normals(occ_b, free_b))
-    refiner = IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *refiner_normals)
+    normals = (surface_normals(occ_a, free_a), surface_normals(occ_b, free_b))
+    ctx = _Context(
+        verifier=verifier,
+        refiner=IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *normals),
+        fine=IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *normals, max_points=_POLISH_POINTS),
+        rival_refiner=IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *normals, max_points=_RIVAL_POINTS),
+        occ_a=occ_a,
+        occ_pts_b=occ_pts_b,
+        res_m=grid_a.resolution_m,
+        searched=[t for _, t in scored],
+    )
     refined = []
     for v0, t in scored[:_REFINE_TOP]:
         if v0.rank < _AMBIGUITY_RATIO * scored[0][0].rank:
             continue  # far behind the leader: refining it would change nothing
-        t_ref, _ = refiner.refine(t)
+        t_ref, _ = ctx.refiner.refine(t)
         refined.append((verifier.check(t_ref), t_ref))
     refined.sort(key=lambda vt: -vt[0].rank)
-    best_v, best_t = refined[0]
-    fine = IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *refiner_normals, max_points=_POLISH_POINTS)
-    t_fine, _ = fine.refine(best_t, iters=_POLISH_ITERS, gate_cells=_POLISH_GATE, passes=1)
-    v_fine = verifier.check(t_fine)
-    if v_fine.rank >= best_v.rank * 0.98:  # the tight gate must not trade agreement for precision
-        best_v, best_t = v_fine, t_fine
-    refined[0] = (best_v, best_t)
-    centroid = occ_pts_b.mean(axis=0)
-    runner_up = 0.0
-    for v, t in refined[1:] + scored[_REFINE_TOP:]:
-        rot_d, trans_d = tf.error(t, best_t, centroid)
-        if rot_d > _DISTINCT_ROT_RAD or trans_d > _DISTINCT_TRANS_M:
-            runner_up = max(runner_up, v.rank)
+    best_v, best_t = _polish(ctx, *refined[0])
+    return _judge(ctx, best_v, best_t, refined[1:] + scored[_REFINE_TOP:], may_promote=True)
+
+
+@dataclass
+class _Context:
+    """What judging one pair's hypotheses needs: the verifier, the refiners, B's walls."""
+
+    verifier: verify.Verifier
+    refiner: IcpRefiner
+    fine: IcpRefiner
+    rival_refiner: IcpRefiner
+    occ_a: np.ndarray
+    occ_pts_b: np.ndarray
+    res_m: float
+    searched: list[np.ndarray]
+
+
+def _polish(ctx: _Context, v: verify.Verification, t: np.ndarray) -> tuple[verify.Verification, np.ndarray]:
+    """The last, tight ICP pass on a winner, kept unless it trades agreement for precision."""
+    t_fine, _ = ctx.fine.refine(t, iters=_POLISH_ITERS, gate_cells=_POLISH_GATE, passes=1)
+    v_fine = ctx.verifier.check(t_fine)
+    return (v_fine, t_fine) if v_fine.rank >= v.rank * 0.98 else (v, t)
+
+
+def _judge(
+    ctx: _Context,
+    best_v: verify.Verification,
+    best_t: np.ndarray,
+    others: list[tuple[verify.Verification, np.ndarray]],
+    may_promote: bool,
+) -> PairResult:
+    """Accept or reject the winner against the thresholds, the search's distinct
+    runner-ups and its explicit rivals. A contender that would reject the winner
+    as ambiguous, passes the thresholds itself and disagrees at a clearly lower
+    rate than the winner is promoted instead (once): in repetitive structure a
+    wrong slide can explain more walls than the truth, but only at the price of
+    contradictions the truth does not have."""
+    centroid = ctx.occ_pts_b.mean(axis=0)
     conf = _confidence(best_v)
+
+    def reject(reason: str) -> PairResult:
+        return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
+
     if not best_v.passes():
-        reason = (
+        return reject(
             f"{NO_OVERLAP}: best hypothesis has acceptance index {best_v.acceptance_index:.2f}, "
             f"{best_v.overlap_cells} overlapping cells, {best_v.wall_agree_cells} agreeing wall cells"
         )
-        return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
+    runner_up = 0.0
+    contenders: list[tuple[verify.Verification, np.ndarray]] = []
+    for v, t in others:
+        rot_d, trans_d = tf.error(t, best_t, centroid)
+        if rot_d > _DISTINCT_ROT_RAD or trans_d > _DISTINCT_TRANS_M:
+            if v.rank >= _AMBIGUITY_RATIO * best_v.rank:
+                v = ctx.verifier.check(t)  # a contender: its full counts, for the test below
+                if verify.clearly_more_disagreement(v, best_v, _RIVAL_SIGNIFICANCE):
+                    continue  # the maps tell it apart from the winner
+                if v.rank >= _AMBIGUITY_RATIO * best_v.rank:
+                    contenders.append((v, t))
+            runner_up = max(runner_up, v.rank)
     if runner_up >= _AMBIGUITY_RATIO * best_v.rank:
-        reason = f"{NO_OVERLAP}: ambiguous, a different alignment scores {runner_up / best_v.rank:.2f} of the best"
-        return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
-    rival_refiner = IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *refiner_normals, max_points=_RIVAL_POINTS)
-    close = [v for v in _rivals(best_t, best_v, occ_a, occ_pts_b, verifier, rival_refiner, grid_a.resolution_m, [t for _, t in scored]) if _too_close(v, best_v)]
+        if may_promote:
+            promoted = _promote(ctx, best_v, best_t, contenders, others)
+            if promoted is not None:
+                return promoted
+        return reject(f"{NO_OVERLAP}: ambiguous, a different alignment scores {runner_up / best_v.rank:.2f} of the best")
+    rivals = _rivals(best_t, best_v, ctx.occ_a, ctx.occ_pts_b, ctx.verifier, ctx.rival_refiner, ctx.res_m, ctx.searched)
+    close = [(v, t) for v, t in rivals if _too_close(v, best_v)]
     if close:
-        rival_v = max(close, key=lambda v: v.rank)
-        reason = (
+        if may_promote:
+            promoted = _promote(ctx, best_v, best_t, close, others)
+            if promoted is not None:
+                return promoted
+        rival_v = max((v for v, _ in close), key=lambda v: v.rank)
+        return reject(
             f"{NO_OVERLAP}: ambiguous, repetitive structure: a slid or turned alignment scores "
             f"{rival_v.rank / best_v.rank:.2f} of the best (acceptance index {rival_v.acceptance_index:.3f})"
         )
-        return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
+
+
+def _promote(
+    ctx: _Context,
+    best_v: verify.Verification,
+    best_t: np.ndarray,
+    contenders: list[tuple[verify.Verification, np.ndarray]],
+    others: list[tuple[verify.Verification, np.ndarray]],
+) -> PairResult | None:
+    """Judge the best contender that passes and against which the winner
+    disagrees clearly more, refined and polished, with the old winner among its
+    own contenders; None when there is no such contender."""
+    better = [(v, t) for v, t in contenders if v.passes() and verify.clearly_more_disagreement(best_v, v, _RIVAL_SIGNIFICANCE)]
+    if not better:
+        return None
+    _v, t = max(better, key=lambda vt: vt[0].rank)
+    t_ref, _ = ctx.refiner.refine(t)
+    new_v, new_t = _polish(ctx, ctx.verifier.check(t_ref), t_ref)
+    return _judge(ctx, new_v, new_t, [(best_v, best_t)] + others, may_promote=False)
 
 
 def _rivals(
@@ -216,8 +298,8 @@ def _rivals(
     refiner: IcpRefiner,
     res_m: float,
     searched: Sequence[np.ndarray] = (),
-) -> list[verify.Verification]:
-    """Verifications of the explicit rivals of the winner, each refined:
+) -> list[tuple[verify.Verification, np.ndarray]]:
+    """Verifications (with transforms) of the explicit rivals of the winner, each refined:
     slides along A's wall axes and quarter turns (`search.rival_hypotheses`),
     and the search's own best hypotheses that differ from the winner. Rivals
     that refine back onto the winner do not count."""
@@ -235,7 +317,7 @@ def _rivals(
         _RIVAL_STEP_CELLS * res_m, _RIVAL_MIN_SHIFT_M, _RIVAL_MAX_SHIFT_M,
     )
     cands += _distinct(searched, [best_t], centroid_b, _RIVAL_SEARCHED)
-    out: list[verify.Verification] = []
+    out: list[tuple[verify.Verification, np.ndarray]] = []
     for t in cands:
         if verifier.check(t, stride=_RIVAL_STRIDE).rank < _RIVAL_PREFILTER * best_v.rank:
             continue  # refinement would not lift it to a contender; skipping it halves the time
@@ -243,7 +325,7 @@ def _rivals(
         rot_d, trans_d = tf.error(t_ref, best_t, centroid_b)
         if rot_d <= _RIVAL_DISTINCT_ROT_RAD and trans_d <= _RIVAL_DISTINCT_TRANS_M:
             continue  # it slid back: the winner is pinned along this direction
-        out.append(verifier.check(t_ref))
+        out.append((verifier.check(t_ref), t_ref))
     return out
 
 
@@ -262,7 +344,11 @@ def _too_close(rival: verify.Verification, best: verify.Verification) -> bool:
     """A rival makes the winner a guess when it is itself an acceptable merge
     agreeing as well as the winner (a corridor slides: less overlap, same
     index, and still explains half its walls), or when it nearly passes and
-    explains nearly as many walls."""
+    explains nearly as many walls; but never when it disagrees at a clearly
+    higher rate than the winner: the overlap then holds structure that tells
+    the two apart, and the rival is not a symmetry of the map."""
+    if verify.clearly_more_disagreement(rival, best, _RIVAL_SIGNIFICANCE):
+        return False
     if rival.passes() and rival.acceptance_index >= best.acceptance_index - _RIVAL_INDEX_MARGIN:
         return rival.rank >= _RIVAL_PASSING_RANK_RATIO * best.rank
     return rival.acceptance_index >= verify.MIN_ACCEPTANCE - _RIVAL_INDEX_MARGIN and rival.rank >= _RIVAL_RANK_RATIO * best.rank

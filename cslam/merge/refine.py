@@ -1,7 +1,11 @@
 """Sub-cell refinement of a merge hypothesis on the occupied cells.
 
 `IcpRefiner`: point-to-plane ICP with surface-side compatibility and a
-shrinking correspondence gate (3 cells down to 1). A Gauss-Newton fit to a
+shrinking correspondence gate (3 cells down to 1). Correspondences come from
+A's own grid, not a k-d tree: each of B's points takes the nearest compatible
+occupied cell of A in the window the gate spans (numba; a k-d tree's k
+nearest may all be the wall's other face, and its queries were half the
+merge's time). A Gauss-Newton fit to a
 smoothed occupancy field was tried first and dropped: robot maps hold wall
 surfaces, not whole walls, and the smooth field pulls a surface onto the
 other face of a thick wall (it measured 2-3x worse than this ICP).
@@ -9,10 +13,81 @@ other face of a thick wall (it measured 2-3x worse than this ICP).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cslam.merge import transform as tf
+
+
+@numba.njit(cache=True)
+def _nearest_compatible(moved, nb, gate, index_a, pts_a, na, ox, oy, res):  # pragma: no cover - compiled
+    """Per row of `moved`, the index of the nearest occupied cell of A within
+    `gate` whose normal is compatible with the row's normal `nb` (dot > 0.3, or
+    either normal zero), or -1. `index_a` maps A's cells to point rows (-1 free)."""
+    ny, nx = index_a.shape
+    reach = int(np.ceil(gate / res))
+    gate2 = gate * gate
+    out = np.full(moved.shape[0], -1, np.int64)
+    for i in range(moved.shape[0]):
+        px, py = moved[i, 0], moved[i, 1]
+        cx = int(np.floor((px - ox) / res))
+        cy = int(np.floor((py - oy) / res))
+        bx, by = nb[i, 0], nb[i, 1]
+        b_none = bx == 0.0 and by == 0.0
+        best = gate2
+        for y in range(max(0, cy - reach), min(ny, cy + reach + 1)):
+            for x in range(max(0, cx - reach), min(nx, cx + reach + 1)):
+                j = index_a[y, x]
+                if j < 0:
+                    continue
+                dx, dy = pts_a[j, 0] - px, pts_a[j, 1] - py
+                d2 = dx * dx + dy * dy
+                if d2 > best:
+                    continue
+                ax, ay = na[j, 0], na[j, 1]
+                if b_none or (ax == 0.0 and ay == 0.0) or ax * bx + ay * by > 0.3:
+                    best = d2
+                    out[i] = j
+    return out
+
+
+@numba.njit(cache=True)
+def _normal_equations(src, dst, normal):  # pragma: no cover - compiled
+    """Normal equations (A^T A, A^T b) of the linearised step about the centroid
+    `c` of `src`: a point-to-plane row where A's point has a normal, point-to-point
+    rows (x and y) where it has none. Returns (ata, atb, c)."""
+    n = src.shape[0]
+    c = np.zeros(2)
+    for i in range(n):
+        c[0] += src[i, 0]
+        c[1] += src[i, 1]
+    c /= n
+    ata = np.zeros((3, 3))
+    atb = np.zeros(3)
+    row = np.zeros(3)
+    for i in range(n):
+        sx, sy = src[i, 0] - c[0], src[i, 1] - c[1]
+        ex, ey = dst[i, 0] - src[i, 0], dst[i, 1] - src[i, 1]
+        nx, ny = normal[i, 0], normal[i, 1]
+        if nx != 0.0 or ny != 0.0:
+            row[0], row[1], row[2] = nx, ny, -nx * sy + ny * sx
+            rhs = nx * ex + ny * ey
+            for a in range(3):
+                atb[a] += row[a] * rhs
+                for b in range(3):
+                    ata[a, b] += row[a] * row[b]
+        else:
+            row[0], row[1], row[2] = 1.0, 0.0, -sy
+            for a in range(3):
+                atb[a] += row[a] * ex
+                for b in range(3):
+                    ata[a, b] += row[a] * row[b]
+            row[0], row[1], row[2] = 0.0, 1.0, sx
+            for a in range(3):
+                atb[a] += row[a] * ey
+                for b in range(3):
+                    ata[a, b] += row[a] * row[b]
+    return ata, atb, c
 
 
 def surface_normals(occ: np.ndarray, free: np.ndarray, sigma_cells: float = 1.5) -> np.ndarray:
@@ -40,19 +115,19 @@ class IcpRefiner:
     def __init__(self, occ_a: np.ndarray, grid_a_origin: tuple[float, float], occ_pts_b: np.ndarray, resolution_m: float, normals_a: np.ndarray | None = None, normals_b: np.ndarray | None = None, max_points: int = 2500) -> None:
         self._res = resolution_m
         iy, ix = np.nonzero(occ_a)
+        self._origin = (float(grid_a_origin[0]), float(grid_a_origin[1]))
         self._pts_a = (np.stack([ix, iy], axis=1) + 0.5) * resolution_m + np.asarray(grid_a_origin, dtype=np.float64)
-        self._tree = cKDTree(self._pts_a) if len(self._pts_a) else None
+        self._index_a = np.full(occ_a.shape, -1, np.int64)
+        self._index_a[iy, ix] = np.arange(iy.size)
         na = normals_a if normals_a is not None else np.zeros_like(self._pts_a)
-        self._na = np.vstack([na, np.zeros((1, 2))])  # row len(A) = "no neighbour"
-        self._na_none = np.abs(self._na).sum(axis=1) == 0
+        self._na = np.ascontiguousarray(na, dtype=np.float64)
         nb = normals_b if normals_b is not None else np.zeros_like(occ_pts_b)
         if len(occ_pts_b) > max_points:
             # a fixed stride, not random: the same map always refines the same way
             stride = int(np.ceil(len(occ_pts_b) / max_points))
             occ_pts_b, nb = occ_pts_b[::stride], nb[::stride]
         self._pts_b = occ_pts_b
-        self._nb = nb
-        self._nb_none = np.abs(nb).sum(axis=1) == 0
+        self._nb = np.asarray(nb, dtype=np.float64)
 
     def refine(self, t0: np.ndarray, iters: int = 14, gate_cells: tuple[float, float] = (3.0, 1.0), passes: int = 2) -> tuple[np.ndarray, float]:
         """Refine `t0` (B -> A), `passes` times over the shrinking-gate schedule
@@ -70,48 +145,28 @@ class IcpRefiner:
             t, frac = self._one_pass(t, iters, gate_cells, stride)
         return t, frac
 
-    def _match(self, moved: np.ndarray, nb: np.ndarray, gate: float, stride: int) -> tuple[np.ndarray, np.ndarray]:
-        """Rows of `moved` with a compatible A point within `gate` (nearest of 3), and its index."""
-        _, idx = self._tree.query(moved, k=3, distance_upper_bound=gate)  # missing -> len(A)
-        na = self._na[idx]  # [N, 3, 2]
-        dots = na[..., 0] * nb[:, None, 0] + na[..., 1] * nb[:, None, 1]
-        ok = (idx < len(self._pts_a)) & ((dots > 0.3) | self._na_none[idx] | self._nb_none[::stride, None])
-        has = ok.any(axis=1)
-        rows = np.nonzero(has)[0]
-        return rows, idx[rows, ok[rows].argmax(axis=1)]
+    def _match(self, moved: np.ndarray, nb: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of `moved` with a compatible A point within `gate`, and that point's index."""
+        j = _nearest_compatible(np.ascontiguousarray(moved), np.ascontiguousarray(nb), float(gate), self._index_a, self._pts_a, self._na, self._origin[0], self._origin[1], self._res)
+        rows = np.nonzero(j >= 0)[0]
+        return rows, j[rows]
 
     def _one_pass(self, t0: np.ndarray, iters: int, gate_cells: tuple[float, float], stride: int = 1) -> tuple[np.ndarray, float]:
         t = np.asarray(t0, dtype=np.float64).copy()
         pts_b, nb_all = self._pts_b[::stride], self._nb[::stride]
-        if self._tree is None or len(pts_b) < 3:
+        if len(self._pts_a) == 0 or len(pts_b) < 3:
             return t, 0.0
         frac = 0.0
         for k in range(iters):
             gate = self._res * (gate_cells[0] + (gate_cells[1] - gate_cells[0]) * min(1.0, k / max(1, iters // 2)))
             moved = tf.apply(t, pts_b)
             nb = nb_all @ tf.rot(t[2]).T
-            rows, j = self._match(moved, nb, gate, stride)
+            rows, j = self._match(moved, nb, gate)
             if len(rows) < 6:
                 break
-            src = moved[rows]
-            dst = self._pts_a[j]
-            normal = self._na[j]
-            plane = np.abs(normal).sum(axis=1) > 0
             frac = len(rows) / len(moved)
-            # point-to-plane rows where A has a normal, point-to-point (x and y) elsewhere
-            c = src.mean(axis=0)
-            sc = src - c
-            n_p = normal[plane]
-            a_rows = [np.column_stack([n_p, -n_p[:, 0] * sc[plane, 1] + n_p[:, 1] * sc[plane, 0]])]
-            b_rows = [np.einsum("nd,nd->n", n_p, dst[plane] - src[plane])]
-            q = ~plane
-            if q.any():
-                ones, zeros = np.ones(q.sum()), np.zeros(q.sum())
-                a_rows += [np.column_stack([ones, zeros, -sc[q, 1]]), np.column_stack([zeros, ones, sc[q, 0]])]
-                b_rows += [dst[q, 0] - src[q, 0], dst[q, 1] - src[q, 1]]
-            a_mat = np.concatenate(a_rows)
-            b_vec = np.concatenate(b_rows)
-            x = np.linalg.solve(a_mat.T @ a_mat + np.eye(3) * 1e-9, a_mat.T @ b_vec)
+            ata, atb, c = _normal_equations(moved[rows], self._pts_a[j], self._na[j])
+            x = np.linalg.solve(ata + np.eye(3) * 1e-9, atb)
             # the step rotates about the points' centroid c
             step_xy = c + x[:2] - tf.rot(x[2]) @ c
             step = np.array([step_xy[0], step_xy[1], x[2]])

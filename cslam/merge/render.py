@@ -51,16 +51,24 @@ def coarse_layers(occ: np.ndarray, free: np.ndarray, factor: int, sigma: float =
         factor: integer downsampling factor (1 keeps the resolution).
         sigma: Gaussian sigma in coarse cells applied to the occupied layer.
     """
-    o = occ.astype(np.float32)
-    f = free.astype(np.float32)
     if factor > 1:
         ny, nx = occ.shape
         py, px = (-ny) % factor, (-nx) % factor
         if py or px:
-            o = np.pad(o, ((0, py), (0, px)))
-            f = np.pad(f, ((0, py), (0, px)))
-        o = o.reshape(o.shape[0] // factor, factor, o.shape[1] // factor, factor).max(axis=(1, 3))
-        f = f.reshape(f.shape[0] // factor, factor, f.shape[1] // factor, factor).mean(axis=(1, 3))
+            occ = np.pad(occ, ((0, py), (0, px)))
+            free = np.pad(free, ((0, py), (0, px)))
+        # block max and mean as sums of strided views: no reshape temporaries
+        ob = np.zeros((occ.shape[0] // factor, occ.shape[1] // factor), bool)
+        fs = np.zeros(ob.shape, np.float32)
+        for dy in range(factor):
+            for dx in range(factor):
+                ob |= occ[dy::factor, dx::factor]
+                fs += free[dy::factor, dx::factor]
+        o = ob.astype(np.float32)
+        f = fs / np.float32(factor * factor)
+    else:
+        o = occ.astype(np.float32)
+        f = free.astype(np.float32)
     if sigma > 0:
         o = cv2.GaussianBlur(o, (0, 0), sigma)
     return o, f

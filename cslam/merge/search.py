@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import cv2
+import numba
 import numpy as np
 from scipy import fft as sfft
 
@@ -38,6 +39,13 @@ class SearchConfig:
         peaks_per_rotation: correlation peaks kept per rotation.
         max_hypotheses: hypotheses returned over all rotations.
         alpha: weight of wall-vs-free disagreement in the correlation.
+        rotation_sigma_cells: blur before the gradients of the rotation
+            spectrum. At 1 cell a rastered wall's gradients lean towards the
+            grid axes: the best of the spectrum's peaks was a median 1.3 deg
+            off the true rotation (within 1 deg on 39 % of the synthetic
+            pairs), too far for the correlation and ICP; at 2 cells 0.24 deg
+            (99.6 %). 1.5 cells: 95 %, 3 cells: 99.6 % but 87 % instead of
+            97 % on the worlds' pairs.
     """
 
     coarse_cells: int = 160
@@ -46,6 +54,7 @@ class SearchConfig:
     peaks_per_rotation: int = 3
     max_hypotheses: int = 12
     alpha: float = 0.5
+    rotation_sigma_cells: float = 2.0
 
 
 def orientation_histogram(occ: np.ndarray, bin_deg: float, sigma_cells: float = 1.0) -> np.ndarray:
@@ -58,7 +67,7 @@ def orientation_histogram(occ: np.ndarray, bin_deg: float, sigma_cells: float = 
     keep = mag > 1e-3
     ang = np.arctan2(gy[keep], gx[keep]) % np.pi
     nbins = int(round(180.0 / bin_deg))
-    hist, _ = np.histogram(ang, bins=nbins, range=(0.0, np.pi), weights=mag[keep])
+    hist = np.bincount(np.minimum((ang * (nbins / np.pi)).astype(np.int64), nbins - 1), weights=mag[keep], minlength=nbins)
     # soften binning so a wall at a bin edge does not split its vote
     k = np.exp(-0.5 * (np.arange(-4, 5) / 1.5) ** 2)
     hist = np.convolve(np.concatenate([hist[-4:], hist, hist[:4]]), k / k.sum(), mode="valid")
@@ -96,8 +105,8 @@ def wall_axes(occ: np.ndarray, bin_deg: float = 0.5, min_sep_deg: float = 15.0) 
 
 def rotation_candidates(occ_a: np.ndarray, occ_b: np.ndarray, cfg: SearchConfig) -> list[float]:
     """Rotations (rad) that take B's wall orientations onto A's, best first."""
-    ha = orientation_histogram(occ_a, cfg.bin_deg)
-    hb = orientation_histogram(occ_b, cfg.bin_deg)
+    ha = orientation_histogram(occ_a, cfg.bin_deg, cfg.rotation_sigma_cells)
+    hb = orientation_histogram(occ_b, cfg.bin_deg, cfg.rotation_sigma_cells)
     corr = np.real(np.fft.ifft(np.fft.fft(ha) * np.conj(np.fft.fft(hb))))
     n = corr.size
     out: list[float] = []
@@ -115,6 +124,39 @@ def rotation_candidates(occ_a: np.ndarray, occ_b: np.ndarray, cfg: SearchConfig)
         idx = (np.arange(k - sep, k + sep + 1)) % n
         c[idx] = -np.inf
     return out
+
+
+@numba.njit(cache=True)
+def _products(sa1, sa2, sob, sfb, alpha, phase):  # pragma: no cover - compiled
+    """The correlation spectra of B's canvas and of the canvas flipped about its
+    centre (B turned 180 deg more): a flip conjugates the spectrum and adds a
+    phase, so one forward FFT serves two rotations. One fused pass: numpy's
+    temporaries cost as much as an FFT here."""
+    direct = np.empty_like(sa1)
+    flip = np.empty_like(sa1)
+    ny, nx = sa1.shape
+    for y in range(ny):
+        for x in range(nx):
+            a1, a2, o, f = sa1[y, x], sa2[y, x], sob[y, x], sfb[y, x]
+            direct[y, x] = a1 * o.conjugate() - alpha * a2 * f.conjugate()
+            flip[y, x] = phase[y, x] * (a1 * o - alpha * a2 * f)
+    return direct, flip
+
+
+def _flip_partner(yaws: list[float], i: int) -> int | None:
+    """Index of the yaw that `yaws[i]` is 180 deg from (the one before it), if any."""
+    if i == 0:
+        return None
+    d = (yaws[i] - yaws[i - 1]) % (2 * np.pi) - np.pi  # 0 when 180 deg apart
+    return i - 1 if abs(d) < 1e-9 else None
+
+
+def _canvas_affine(shape_hw: tuple[int, int], yaw: float, size: int) -> np.ndarray:
+    """The 2x3 affine (corner coordinates) of `_rotate_into_canvas` without the warp."""
+    h, w = shape_hw
+    r = tf.rot(yaw)
+    t_corner = np.array([size / 2.0, size / 2.0]) - r @ np.array([w / 2.0, h / 2.0])
+    return np.hstack([r, t_corner[:, None]])
 
 
 def _rotate_into_canvas(img: np.ndarray, yaw: float, size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -151,10 +193,25 @@ def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchCon
     spec_a2 = sfft.rfft2(oa, shape)
     found: list[tuple[float, float, np.ndarray]] = []
     nms = 3
-    for yaw in yaws:
-        rob, m = _rotate_into_canvas(ob, yaw, size)
-        rfb, _ = _rotate_into_canvas(fb, yaw, size)
-        corr = sfft.irfft2(spec_a1 * np.conj(sfft.rfft2(rob, shape)) - cfg.alpha * spec_a2 * np.conj(sfft.rfft2(rfb, shape)), shape)
+    # B turned by yaw + 180 deg is the yaw canvas flipped about its centre, and a
+    # flip is a conjugate and a phase in the spectrum: half the forward FFTs
+    flip_phase = (np.exp(2j * np.pi * (size - 1) * np.fft.fftfreq(shape[0]))[:, None] * np.exp(
+        2j * np.pi * (size - 1) * np.fft.rfftfreq(shape[1])
+    )[None, :]).astype(spec_a1.dtype)
+    prods: list[np.ndarray] = []
+    m_flip = None
+    for i, yaw in enumerate(yaws):
+        if prods:  # the flipped canvas of the yaw before: its product is ready
+            prod, m = prods.pop(), m_flip
+        else:
+            rob, m = _rotate_into_canvas(ob, yaw, size)
+            rfb, _ = _rotate_into_canvas(fb, yaw, size)
+            prod, prod_flip = _products(spec_a1, spec_a2, sfft.rfft2(rob, shape), sfft.rfft2(rfb, shape), np.float32(cfg.alpha), flip_phase)
+            partner = i + 1 < len(yaws) and _flip_partner(yaws, i + 1) == i
+            if partner:
+                prods.append(prod_flip)
+                m_flip = _canvas_affine(ob.shape, yaws[i + 1], size)
+        corr = sfft.irfft2(prod, shape)
         for _ in range(cfg.peaks_per_rotation):
             k = int(np.argmax(corr))
             ky, kx = divmod(k, corr.shape[1])

@@ -12,11 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
+from scipy.special import betainc
 
 from cslam.maps import OccupancyMap
 from cslam.merge import render
-from cslam.merge import transform as tf
 
 # Accepted only above all three: a merge that is wrong is worse than none.
 MIN_ACCEPTANCE = 0.98
@@ -24,6 +25,39 @@ MIN_OVERLAP_CELLS = 1500
 MIN_WALL_AGREE_CELLS = 150
 
 _A_UNKNOWN, _A_FREE, _A_FREE_NEAR, _A_OCC = 0, 1, 2, 3
+
+
+@numba.njit(cache=True)
+def _count(pts_b, cls_b, code_a, ox, oy, res, c, s, tx, ty, stride):  # pragma: no cover - compiled
+    """(wall agree, other agree, disagree, overlap) of every `stride`-th of B's
+    cells moved by the rotation (c, s) and shift (tx, ty): one pass, no temporaries
+    (the numpy version spent most of its time allocating them)."""
+    ny, nx = code_a.shape
+    wall = 0
+    agree = 0
+    disagree = 0
+    overlap = 0
+    for i in range(0, pts_b.shape[0], stride):
+        x, y = pts_b[i, 0], pts_b[i, 1]
+        ix = int(np.floor((x * c - y * s + tx - ox) / res))
+        iy = int(np.floor((x * s + y * c + ty - oy) / res))
+        if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
+            continue
+        a = code_a[iy, ix]
+        if a == 0:  # unknown in A
+            continue
+        overlap += 1
+        b = cls_b[i]
+        if b == 3:
+            if a >= 2:
+                wall += 1
+            elif a == 1:
+                disagree += 1
+        elif a != 3:
+            agree += 1
+        elif b == 1:
+            disagree += 1
+    return wall, agree, disagree, overlap
 
 
 @dataclass(frozen=True)
@@ -54,6 +88,31 @@ class Verification:
         """Ordering of competing hypotheses: wall agreement, discounted hard by
         disagreement (a wrong alignment can agree on many cells yet disagree on more)."""
         return float(self.wall_agree_cells * self.acceptance_index**8)
+
+
+def clearly_more_disagreement(worse: Verification, better: Verification, alpha: float = 1e-3) -> bool:
+    """Whether `worse` disagrees at a significantly higher rate than `better`.
+
+    Under a correct alignment disagreements are sensor noise at one rate; if
+    both verifications shared that rate, then given the total count D of
+    disagreeing cells, those of `worse` would be Binomial(D, n_w / (n_w + n_b))
+    with n the compared (agree + disagree) cells. The exact one-sided test of
+    that (the conditional test of two Poisson rates) at level `alpha`.
+    Counts of a strided check are scaled up and overstate the evidence: use
+    full checks.
+
+    Returns:
+        True when P(X >= disagree of `worse`) < alpha.
+    """
+    n_w = worse.agree_cells + worse.disagree_cells
+    n_b = better.agree_cells + better.disagree_cells
+    total = worse.disagree_cells + better.disagree_cells
+    k = worse.disagree_cells
+    if k == 0 or n_w == 0 or n_b == 0:
+        return False
+    # P(X >= k) for X ~ Binomial(total, q) is the regularised incomplete beta
+    # I_q(k, total - k + 1) (scipy.stats would cost a second to import)
+    return bool(betainc(k, total - k + 1, n_w / (n_w + n_b)) < alpha)
 
 
 class Verifier:
@@ -89,20 +148,14 @@ class Verifier:
             stride: use every `stride`-th of B's known cells (counts are scaled
                 back up): a cheap first ranking of many hypotheses.
         """
-        pts_b, b = (self._pts_b, self._cls_b) if stride == 1 else (self._pts_b[::stride], self._cls_b[::stride])
-        ixy = self._grid_a.cell_of(tf.apply(t, pts_b))
-        ny, nx = self._code_a.shape
-        inside = (ixy[:, 0] >= 0) & (ixy[:, 0] < nx) & (ixy[:, 1] >= 0) & (ixy[:, 1] < ny)
-        a = np.zeros(len(ixy), np.int8)
-        a[inside] = self._code_a[ixy[inside, 1], ixy[inside, 0]]
-        known = a != _A_UNKNOWN
-        b_occ = b == 3
-        wall_agree = int(np.count_nonzero(b_occ & (a >= _A_FREE_NEAR)))
-        agree = wall_agree + int(np.count_nonzero(~b_occ & known & (a != _A_OCC)))
-        disagree = int(np.count_nonzero(b_occ & (a == _A_FREE))) + int(
-            np.count_nonzero((b == 1) & (a == _A_OCC))
+        t = np.asarray(t, dtype=np.float64)
+        ox, oy = self._grid_a.origin_xy
+        c, sn = np.cos(t[2]), np.sin(t[2])
+        wall_agree, other_agree, disagree, overlap = _count(
+            self._pts_b, self._cls_b, self._code_a, float(ox), float(oy), float(self._grid_a.resolution_m),
+            float(c), float(sn), float(t[0]), float(t[1]), int(stride),
         )
-        overlap = int(np.count_nonzero(known))
+        agree = wall_agree + other_agree
         if stride != 1:
             agree, disagree, overlap, wall_agree = (k * stride for k in (agree, disagree, overlap, wall_agree))
         total = agree + disagree

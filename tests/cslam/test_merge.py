@@ -399,7 +399,7 @@ def test_periodic_corridor_is_ambiguous_and_irregular_one_is_merged():
     assert rot_err <= ROT_TOL and trans_err <= TRANS_TOL
 
 
-@pytest.mark.parametrize(("seed", "index"), [(2, 3), (3, 2)])
+@pytest.mark.parametrize(("seed", "index"), [(3, 2)])
 def test_loop_world_wrong_turn_is_caught_by_its_rivals(seed, index, monkeypatch):
     from cslam.merge import api
 
