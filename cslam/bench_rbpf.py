@@ -115,12 +115,43 @@ def _peak_rss_mb() -> float:
 
 
 def time_per_scan(spec: ScanSpec, config: SlamConfig, particles: int, *, room_m=(8.0, 6.0),
-                  n_processed: int = 20, seed: int = 0, step_m: float = 0.1) -> dict[str, float]:
+                  n_processed: int = 20, seed: int = 0, step_m: float = 0.1,
+                  threads: int | None = None, make_matcher=None) -> dict[str, float]:
     """Mean ms per processed scan and map memory for one particle count.
 
     Every reading is processed (update thresholds 0), after 3 warm-up scans; the
     robot moves `step_m` between readings along a loop round the room.
+
+    Args:
+        threads: numba threads for the matcher's loop over particles (at most
+            NUMBA_NUM_THREADS); None keeps the current setting.
+        make_matcher: optional callable(MatcherConfig) -> matcher used instead of the
+            filter's own (to time another matcher in the same run).
+    Returns:
+        Figures, and digests of the final particle poses and accumulated weights
+        (`poses_sha1`, `weights_sha1`; equal digests: the same run, bit for bit).
+    Raises:
+        ValueError: threads outside 1..NUMBA_NUM_THREADS.
     """
+    import numba
+
+    if threads is not None and not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"time_per_scan: threads must be in 1..{numba.config.NUMBA_NUM_THREADS} "
+                         f"(NUMBA_NUM_THREADS), got {threads}")
+    before = numba.get_num_threads()
+    if threads is not None:
+        numba.set_num_threads(threads)
+    try:
+        return _time_per_scan(spec, config, particles, room_m, n_processed, seed, step_m, make_matcher)
+    finally:
+        numba.set_num_threads(before)
+
+
+def _time_per_scan(spec, config, particles, room_m, n_processed, seed, step_m, make_matcher) -> dict:
+    import hashlib
+
+    import numba
+
     from cslam.rbpf import Rbpf
 
     cfg = replace(config, filter=replace(config.filter, particles=particles, linear_update=0.0,
@@ -130,6 +161,10 @@ def time_per_scan(spec: ScanSpec, config: SlamConfig, particles: int, *, room_m=
     t, _, odom, ranges = synthetic_log(spec, segs, square_route(*room_m), rng, step_m=step_m, range_std_m=0.01)
     n = min(len(t), n_processed + 3)
     f = Rbpf(spec, cfg, np.random.default_rng(seed), initial_pose=odom[0])
+    if make_matcher is not None:
+        f.matcher = make_matcher(cfg.matcher)
+        if hasattr(getattr(f, "recovery", None), "matcher"):  # the recovery search climbs with it too
+            f.recovery.matcher = f.matcher
     for k in range(3):
         f.update(odom[k], ranges[k], t[k])
     t0 = time.perf_counter()
@@ -140,6 +175,7 @@ def time_per_scan(spec: ScanSpec, config: SlamConfig, particles: int, *, room_m=
     cpu = time.process_time() - c0
     return {
         "particles": particles,
+        "threads": numba.get_num_threads(),
         "beams": spec.n_beams,
         "ms_per_processed_scan": 1e3 * wall / (n - 3),
         "cpu_ms_per_processed_scan": 1e3 * cpu / (n - 3),
@@ -147,6 +183,8 @@ def time_per_scan(spec: ScanSpec, config: SlamConfig, particles: int, *, room_m=
         "map_mb": f.memory_bytes() / 1e6,
         "unique_tiles": f.grids.unique_tiles(),
         "peak_rss_mb": _peak_rss_mb(),
+        "poses_sha1": hashlib.sha1(f.poses.tobytes()).hexdigest(),
+        "weights_sha1": hashlib.sha1(f.weight_sums.tobytes()).hexdigest(),
     }
 
 
@@ -156,9 +194,13 @@ def bench_rbpf(particle_counts=(30, 100, 300, 600), *, n_processed: int = 20, se
 
     Returns:
         {"lds360": [...], "sick180": [...], "lds360_climb_lskip4": [...], "map_size": [...],
-        "memory_600_particles_20m": {...}},
-        one dict per run (ms per processed scan wall and CPU, map MB, peak RSS MB).
+        "lds360_threads": [...], "memory_600_particles_20m": {...}},
+        one dict per run (ms per processed scan wall and CPU, map MB, peak RSS MB);
+        "lds360_threads" is the largest particle count with 1 and with 2 numba
+        threads (only 1 when NUMBA_NUM_THREADS is 1).
     """
+    import numba
+
     lds = ScanSpec.lds01()
     sick = ScanSpec.uniform(180, -np.pi / 2, np.pi / 180, 0.0, 50.0)
     out = {"lds360": [], "sick180": [], "map_size": []}
@@ -171,6 +213,10 @@ def bench_rbpf(particle_counts=(30, 100, 300, 600), *, n_processed: int = 20, se
     coarse = replace(tb3, matcher=replace(tb3.matcher, climb_lskip=4))
     out["lds360_climb_lskip4"] = [time_per_scan(lds, coarse, n, n_processed=n_processed, seed=seed)
                                   for n in particle_counts]
+    n_max = max(particle_counts)
+    out["lds360_threads"] = [time_per_scan(lds, get_profile("turtlebot3"), n_max, n_processed=n_processed, seed=seed,
+                                           threads=k)
+                             for k in range(1, min(2, numba.config.NUMBA_NUM_THREADS) + 1)]
     for side in (6.0, 12.0, 20.0):
         r = time_per_scan(lds, get_profile("turtlebot3"), 100, room_m=(side, side), n_processed=n_processed, seed=seed)
         r["room_side_m"] = side

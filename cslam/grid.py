@@ -11,6 +11,13 @@ Storage (why: 600 particles must fit and resampling must not copy maps):
 - `tables`: int32 [N, nty, ntx]: for particle p, the pool index of each tile of its
   map, or -1 where it has none (never observed).
 - `refcount`: int32 [K]: how many table entries point at each tile.
+- `bits`: int64 [K, T, 2, W] (W = ceil(T / 64) words per row): per tile row, one
+  bit per cell saying "occupied" (hits > FULLNESS * visits, plane OCC) and
+  "blocks a beam" (hits >= FULLNESS * visits, plane BLK), kept in step with the
+  counts by every write. Why: the scan matcher's window test then reads a few
+  words that stay in L1 cache instead of the counts of every window cell (the
+  profile showed those dependent loads and branches as most of its time); the
+  bits add 3 % to a 32-cell tile.
 Resampling copies only the tables (a few kB per particle) and recounts
 references; a particle that writes into a tile shared with others first copies
 that one tile (copy on write), so only the tiles a scan touches are duplicated
@@ -25,13 +32,59 @@ that range and mark none, as GMapping does.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from cslam.config import GridConfig
 from cslam.maps import OccupancyMap
 
 HITS, VISITS, SUMX, SUMY = 0, 1, 2, 3
+FULLNESS = 0.1  # GMapping's m_fullnessThreshold: occupied when hits > FULLNESS * visits
+OCC, BLK = 0, 1  # planes of TiledGrids.bits
+
+
+def words_per_row(tile_cells: int) -> int:
+    """64-bit words holding one tile row of cell bits."""
+    return max(1, (int(tile_cells) + 63) // 64)
+
+
+def cell_bits(pool: np.ndarray) -> np.ndarray:
+    """The OCC / BLK bits (int64 [K, T, 2, W]) of every cell of a pool of counts, from scratch.
+
+    Args:
+        pool: float32 [K, T, T, 4] tiles of counts.
+    Returns:
+        What `TiledGrids.bits` holds for that pool (the integration keeps it so cell by cell).
+    """
+    k, t = pool.shape[0], pool.shape[1]
+    v = pool[..., VISITS].astype(np.float64)
+    h = pool[..., HITS].astype(np.float64)
+    planes = np.stack([(v > 0) & (h > FULLNESS * v), (v > 0) & (h >= FULLNESS * v)], axis=2)  # [K, T, 2, T]
+    n_w = words_per_row(t)
+    padded = np.zeros((k, t, 2, 64 * n_w), dtype=np.uint64)
+    padded[..., :t] = planes
+    weights = np.left_shift(np.uint64(1), np.arange(64, dtype=np.uint64))
+    words = (padded.reshape(k, t, 2, n_w, 64) * weights).sum(axis=-1, dtype=np.uint64)
+    return words.view(np.int64)
+
+
+@njit(cache=True, inline="always")
+def _set_bits(pool, bits, k, y, x):
+    """Recompute the OCC / BLK bits of cell (y, x) of tile k from its counts."""
+    v = pool[k, y, x, VISITS]
+    h = pool[k, y, x, HITS]
+    w = x >> 6
+    b = np.int64(1) << (x & 63)
+    # Same expressions as the matcher's cell tests (counts are whole numbers, so exact).
+    if v > 0.0 and h > FULLNESS * v:
+        bits[k, y, OCC, w] |= b
+    else:
+        bits[k, y, OCC, w] &= ~b
+    if v > 0.0 and h >= FULLNESS * v:
+        bits[k, y, BLK, w] |= b
+    else:
+        bits[k, y, BLK, w] &= ~b
 
 
 @njit(cache=True, inline="always")
@@ -45,11 +98,13 @@ def tile_of(table, shift, ix, iy):
 
 
 @njit(cache=True)
-def _grow_pool(pool, refcount, free_stack, n_free, need):
+def _grow_pool(pool, bits, refcount, free_stack, n_free, need):
     k_old = pool.shape[0]
     k_new = max(2 * k_old, k_old + need)
     new_pool = np.empty((k_new, pool.shape[1], pool.shape[2], pool.shape[3]), dtype=pool.dtype)
     new_pool[:k_old] = pool
+    new_bits = np.empty((k_new, bits.shape[1], bits.shape[2], bits.shape[3]), dtype=bits.dtype)
+    new_bits[:k_old] = bits
     new_ref = np.zeros(k_new, dtype=refcount.dtype)
     new_ref[:k_old] = refcount
     new_free = np.empty(k_new, dtype=free_stack.dtype)
@@ -57,11 +112,11 @@ def _grow_pool(pool, refcount, free_stack, n_free, need):
     for i in range(k_new - 1, k_old - 1, -1):
         new_free[n_free] = i
         n_free += 1
-    return new_pool, new_ref, new_free, n_free
+    return new_pool, new_bits, new_ref, new_free, n_free
 
 
 @njit(cache=True, inline="always")
-def _writable(pool, refcount, free_stack, n_free, table, ty, tx):
+def _writable(pool, bits, refcount, free_stack, n_free, table, ty, tx):
     """Make tile (ty, tx) of `table` private (copy on write); returns (k, n_free)."""
     k = table[ty, tx]
     if k >= 0 and refcount[k] == 1:
@@ -70,87 +125,141 @@ def _writable(pool, refcount, free_stack, n_free, table, ty, tx):
     k_new = free_stack[n_free]
     if k < 0:
         pool[k_new] = 0.0
+        bits[k_new] = 0
     else:
         pool[k_new] = pool[k]
+        bits[k_new] = bits[k]
         refcount[k] -= 1
     refcount[k_new] = 1
     table[ty, tx] = k_new
     return k_new, n_free
 
 
-@njit(cache=True, error_model="numpy")
-def _integrate(pool, refcount, free_stack, n_free, tables, particles, shift, ox, oy, res,
-               laser_poses, ranges, cosb, sinb, urange):
-    """Ray-trace one scan into the maps of `particles` (Bresenham per beam).
+@njit(cache=True, error_model="numpy", inline="always")
+def _end_points(lx, ly, lth, ranges, cosb, sinb, urange, ex, ey):
+    """Beam end points (clipped to `urange`) into ex, ey; returns their bounding box with the laser."""
+    c, s = np.cos(lth), np.sin(lth)
+    xmin, xmax, ymin, ymax = lx, lx, ly, ly
+    for b in range(ranges.shape[0]):
+        r = min(ranges[b], urange)
+        dx = cosb[b] * c - sinb[b] * s
+        dy = cosb[b] * s + sinb[b] * c
+        ex[b] = lx + r * dx
+        ey[b] = ly + r * dy
+        xmin = min(xmin, ex[b])
+        xmax = max(xmax, ex[b])
+        ymin = min(ymin, ey[b])
+        ymax = max(ymax, ey[b])
+    return xmin, xmax, ymin, ymax
 
-    `ranges` holds only real returns (no-returns removed by the caller).
-    Returns the (possibly regrown) pool, refcount, free stack and free count.
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _tiles_needed(xmin, xmax, ymin, ymax, shift, ox, oy, res):
+    """Upper bound of the tiles a scan can make private: those of its bounding box."""
+    tx0 = int(np.floor((xmin - ox) / res)) >> shift
+    tx1 = int(np.floor((xmax - ox) / res)) >> shift
+    ty0 = int(np.floor((ymin - oy) / res)) >> shift
+    ty1 = int(np.floor((ymax - oy) / res)) >> shift
+    return (tx1 - tx0 + 1) * (ty1 - ty0 + 1)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, lx, ly, ex, ey, ranges, urange,
+           write):
+    """Bresenham every beam of one particle's scan; returns the free count.
+
+    Each tile a ray enters is made private (`_writable`); with `write` the counts
+    and bits are updated too. Without it only the tiles are claimed, in the same
+    order, so a later writing pass finds them all private and changes no shared state.
     """
     mask = (1 << shift) - 1
-    nb = ranges.shape[0]
-    for j in range(particles.shape[0]):
-        p = particles[j]
-        table = tables[p]
-        lx, ly, lth = laser_poses[j, 0], laser_poses[j, 1], laser_poses[j, 2]
-        c, s = np.cos(lth), np.sin(lth)
-        # Upper bound of the tiles this scan can make private: its bounding box.
-        ex = np.empty(nb)
-        ey = np.empty(nb)
-        xmin, xmax, ymin, ymax = lx, lx, ly, ly
-        for b in range(nb):
-            r = min(ranges[b], urange)
-            dx = cosb[b] * c - sinb[b] * s
-            dy = cosb[b] * s + sinb[b] * c
-            ex[b] = lx + r * dx
-            ey[b] = ly + r * dy
-            xmin = min(xmin, ex[b])
-            xmax = max(xmax, ex[b])
-            ymin = min(ymin, ey[b])
-            ymax = max(ymax, ey[b])
-        tx0 = int(np.floor((xmin - ox) / res)) >> shift
-        tx1 = int(np.floor((xmax - ox) / res)) >> shift
-        ty0 = int(np.floor((ymin - oy) / res)) >> shift
-        ty1 = int(np.floor((ymax - oy) / res)) >> shift
-        need = (tx1 - tx0 + 1) * (ty1 - ty0 + 1)
-        if n_free < need:
-            pool, refcount, free_stack, n_free = _grow_pool(pool, refcount, free_stack, n_free, need)
-        x0 = int(np.floor((lx - ox) / res))
-        y0 = int(np.floor((ly - oy) / res))
-        for b in range(nb):
-            x1 = int(np.floor((ex[b] - ox) / res))
-            y1 = int(np.floor((ey[b] - oy) / res))
-            hit = ranges[b] < urange
-            # Bresenham from (x0, y0) to (x1, y1); the end cell handled after.
-            adx = abs(x1 - x0)
-            ady = -abs(y1 - y0)
-            sx = 1 if x0 < x1 else -1
-            sy = 1 if y0 < y1 else -1
-            err = adx + ady
-            x, y = x0, y0
-            last_t = -1
-            k = -1
-            while x != x1 or y != y1:
-                t_id = (y >> shift) * 65536 + (x >> shift)
-                if t_id != last_t:  # a tile made private stays private for this particle
-                    k, n_free = _writable(pool, refcount, free_stack, n_free, table, y >> shift, x >> shift)
-                    last_t = t_id
-                pool[k, y & mask, x & mask, VISITS] += 1.0
-                e2 = 2 * err
-                if e2 >= ady:
-                    err += ady
-                    x += sx
-                if e2 <= adx:
-                    err += adx
-                    y += sy
-            if hit:
-                k, n_free = _writable(pool, refcount, free_stack, n_free, table, y1 >> shift, x1 >> shift)
+    x0 = int(np.floor((lx - ox) / res))
+    y0 = int(np.floor((ly - oy) / res))
+    for b in range(ranges.shape[0]):
+        x1 = int(np.floor((ex[b] - ox) / res))
+        y1 = int(np.floor((ey[b] - oy) / res))
+        hit = ranges[b] < urange
+        # Bresenham from (x0, y0) to (x1, y1); the end cell handled after.
+        adx = abs(x1 - x0)
+        ady = -abs(y1 - y0)
+        sx = 1 if x0 < x1 else -1
+        sy = 1 if y0 < y1 else -1
+        err = adx + ady
+        x, y = x0, y0
+        last_t = -1
+        k = -1
+        while x != x1 or y != y1:
+            t_id = (y >> shift) * 65536 + (x >> shift)
+            if t_id != last_t:  # a tile made private stays private for this particle
+                k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y >> shift, x >> shift)
+                last_t = t_id
+            if write:
+                cy = y & mask
+                cx = x & mask
+                pool[k, cy, cx, VISITS] += 1.0
+                # One more visit, no hit: the bits can only clear, and only a set BLK
+                # bit (BLK includes OCC) can change.
+                if (bits[k, cy, BLK, cx >> 6] >> (cx & 63)) & 1:
+                    _set_bits(pool, bits, k, cy, cx)
+            e2 = 2 * err
+            if e2 >= ady:
+                err += ady
+                x += sx
+            if e2 <= adx:
+                err += adx
+                y += sy
+        if hit:
+            k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y1 >> shift, x1 >> shift)
+            if write:
                 cy = y1 & mask
                 cx = x1 & mask
                 pool[k, cy, cx, HITS] += 1.0
                 pool[k, cy, cx, VISITS] += 1.0
                 pool[k, cy, cx, SUMX] += ex[b] - (ox + (x1 + 0.5) * res)
                 pool[k, cy, cx, SUMY] += ey[b] - (oy + (y1 + 0.5) * res)
-    return pool, refcount, free_stack, n_free
+                _set_bits(pool, bits, k, cy, cx)
+    return n_free
+
+
+@njit(cache=True, error_model="numpy")
+def _integrate(pool, bits, refcount, free_stack, n_free, tables, particles, shift, ox, oy, res,
+               laser_poses, ranges, cosb, sinb, urange, write):
+    """Ray-trace one scan into the maps of `particles` (Bresenham per beam), one after another.
+
+    `ranges` holds only real returns (no-returns removed by the caller). Without
+    `write` only the tiles are made private (the first pass of `_write_private`).
+    Returns the (possibly regrown) pool, bits, refcount, free stack and free count.
+    """
+    nb = ranges.shape[0]
+    ex = np.empty(nb)
+    ey = np.empty(nb)
+    for j in range(particles.shape[0]):
+        lx, ly = laser_poses[j, 0], laser_poses[j, 1]
+        xmin, xmax, ymin, ymax = _end_points(lx, ly, laser_poses[j, 2], ranges, cosb, sinb, urange, ex, ey)
+        need = _tiles_needed(xmin, xmax, ymin, ymax, shift, ox, oy, res)
+        if n_free < need:
+            pool, bits, refcount, free_stack, n_free = _grow_pool(pool, bits, refcount, free_stack, n_free, need)
+        n_free = _trace(pool, bits, refcount, free_stack, n_free, tables[particles[j]], shift, ox, oy, res,
+                        lx, ly, ex, ey, ranges, urange, write)
+    return pool, bits, refcount, free_stack, n_free
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _write_private(pool, bits, refcount, free_stack, n_free, tables, particles, shift, ox, oy, res,
+                   laser_poses, ranges, cosb, sinb, urange):
+    """Second pass of the parallel integration: every tile to be written is private already.
+
+    Particles then write disjoint tiles, so they run in parallel (prange) with the
+    counts, sums and bits of each the same as one after another.
+    """
+    nb = ranges.shape[0]
+    for j in prange(particles.shape[0]):
+        ex = np.empty(nb)
+        ey = np.empty(nb)
+        lx, ly = laser_poses[j, 0], laser_poses[j, 1]
+        _end_points(lx, ly, laser_poses[j, 2], ranges, cosb, sinb, urange, ex, ey)
+        _trace(pool, bits, refcount, free_stack, n_free, tables[particles[j]], shift, ox, oy, res,
+               lx, ly, ex, ey, ranges, urange, True)
 
 
 def returns_of(spec, ranges_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -180,6 +289,7 @@ class TiledGrids:
         self.tables = np.full((n_particles, n_t, n_t), -1, dtype=np.int32)
         k0 = 64
         self.pool = np.zeros((k0, self.tile, self.tile, 4), dtype=np.float32)
+        self.bits = np.zeros((k0, self.tile, 2, words_per_row(self.tile)), dtype=np.int64)
         self.refcount = np.zeros(k0, dtype=np.int32)
         self.free_stack = np.arange(k0 - 1, -1, -1, dtype=np.int32)
         self.n_free = k0
@@ -213,7 +323,8 @@ class TiledGrids:
         self.origin = self.origin - add_lo * tile_m
 
     def integrate(self, laser_poses: np.ndarray, ranges: np.ndarray, cosb: np.ndarray, sinb: np.ndarray,
-                  max_urange_m: float, particles: np.ndarray | None = None) -> None:
+                  max_urange_m: float, particles: np.ndarray | None = None, *,
+                  parallel: bool | None = None) -> None:
         """Integrate one scan (real returns only) into the maps of `particles`.
 
         Args:
@@ -221,6 +332,10 @@ class TiledGrids:
             ranges, cosb, sinb: returns and their beam directions in the laser frame.
             max_urange_m: usable range (longer returns clear up to it, mark nothing).
             particles: which maps (default all).
+            parallel: trace the particles in parallel (numba threads): a first pass
+                makes the tiles private one particle after another, a second writes
+                them in parallel; same maps, same pool indices as one after another.
+                None: when numba has more than one thread and there is more than one map.
         """
         if particles is None:
             particles = np.arange(self.n_particles)
@@ -229,12 +344,17 @@ class TiledGrids:
         if ranges.size:
             reach = float(min(ranges.max(), max_urange_m))
             self.ensure_covers(laser_poses[:, :2].min(0) - reach, laser_poses[:, :2].max(0) + reach)
-        self.pool, self.refcount, self.free_stack, self.n_free = _integrate(
-            self.pool, self.refcount, self.free_stack, self.n_free, self.tables, particles, self.shift,
-            float(self.origin[0]), float(self.origin[1]), self.res, laser_poses,
-            np.ascontiguousarray(ranges, dtype=np.float64), np.ascontiguousarray(cosb, dtype=np.float64),
-            np.ascontiguousarray(sinb, dtype=np.float64), float(max_urange_m),
-        )
+        if parallel is None:
+            parallel = particles.size > 1 and numba.get_num_threads() > 1
+        args = (self.shift, float(self.origin[0]), float(self.origin[1]), self.res, laser_poses,
+                np.ascontiguousarray(ranges, dtype=np.float64), np.ascontiguousarray(cosb, dtype=np.float64),
+                np.ascontiguousarray(sinb, dtype=np.float64), float(max_urange_m))
+        self.pool, self.bits, self.refcount, self.free_stack, self.n_free = _integrate(
+            self.pool, self.bits, self.refcount, self.free_stack, self.n_free, self.tables, particles, *args,
+            not parallel)
+        if parallel:
+            _write_private(self.pool, self.bits, self.refcount, self.free_stack, self.n_free, self.tables, particles,
+                           *args)
 
     def resample(self, indices: np.ndarray) -> None:
         """Particle i becomes a copy of old particle indices[i]; maps shared, not copied."""
@@ -258,7 +378,7 @@ class TiledGrids:
 
     def subset(self, particles: np.ndarray) -> "_GridView":
         """A read-only view of some particles' maps (for the matcher)."""
-        return _GridView(self.pool, self.tables[np.asarray(particles)], self.shift, self.origin, self.res)
+        return _GridView(self.pool, self.tables[np.asarray(particles)], self.shift, self.origin, self.res, self.bits)
 
     def recount(self) -> None:
         used = self.tables[self.tables >= 0]
@@ -300,10 +420,14 @@ class TiledGrids:
             origin = origin + np.array([x0, y0]) * self.res
         return OccupancyMap(lo, self.res, (float(origin[0]), float(origin[1])))
 
+    def rebuild_bits(self) -> None:
+        """Recompute the cell bits from the counts (for a pool written by other means)."""
+        self.bits = cell_bits(self.pool)
+
     def memory_bytes(self) -> int:
-        """Bytes held by tiles in use plus the tables."""
+        """Bytes held by tiles in use (counts and cell bits) plus the tables."""
         used = self.pool.shape[0] - self.n_free
-        return int(used * self.pool[0].nbytes + self.tables.nbytes)
+        return int(used * (self.pool[0].nbytes + self.bits[0].nbytes) + self.tables.nbytes)
 
     def unique_tiles(self) -> int:
         return int(self.pool.shape[0] - self.n_free)
@@ -312,5 +436,6 @@ class TiledGrids:
 class _GridView:
     """The attributes the matcher reads, for a subset of particles."""
 
-    def __init__(self, pool, tables, shift, origin, res) -> None:
+    def __init__(self, pool, tables, shift, origin, res, bits) -> None:
         self.pool, self.tables, self.shift, self.origin, self.res = pool, tables, shift, origin, res
+        self.bits = bits

@@ -17,14 +17,23 @@ likelihood is kept so a Gaussian can be fitted around the optimum (the improved
 proposal of Grisetti 2007).
 
 Speed (measured, see BENCHMARKS.md; the profile showed this file at ~90 % of a
-600-particle update): the per-beam window search is inlined into the scan
-loop and takes one tile lookup when the window and its free-cell neighbours lie
-in one tile (most beams); beam end points in the laser frame are computed once
-per scan; the climber does not re-score the pose it just came from. These
-leave the climb's path unchanged. Optionally (`climb_lskip` > 0) the climb scores
-only every (climb_lskip + 1)-th beam and the optimum is then scored on the full
-scan (optionally polished there, `climb_full_levels`): about 4x faster, but on
-aces it made the filter less robust (see BENCHMARKS.md), so the profiles keep 0.
+600-particle update, the window's dependent loads of every cell's counts from L2
+and its branches on them the main part): the window test reads the grid's cell
+bits (`TiledGrids.bits`: occupied / blocks-a-beam per cell, one word per tile row,
+in L1) and visits only the usable cells; exp() is called in batches per chunk of
+beams (summed in beam order); the per-beam window search is
+inlined and takes one tile lookup when the window and its free-cell neighbours
+lie in one tile (most beams); beam end points in the laser frame are computed once
+per scan. The climber does not re-score the pose it just came from nor any pose it
+scored before in the same climb (bit-equal poses come back after a step halving),
+and, when no Gaussian fit is asked for (the `optimum` proposal), stops scoring a
+candidate once the beams left cannot lift it above the current best. None of these
+changes the climb's path; the window sums may differ from the cell-by-cell code
+in the last bit (the compiler's fastmath reassociation), not its outcome.
+Optionally (`climb_lskip` > 0) the climb scores only every (climb_lskip + 1)-th
+beam and the optimum is then scored on the full scan (optionally polished there,
+`climb_full_levels`): about 4x faster, but on aces it made the filter less robust
+(see BENCHMARKS.md), so the profiles keep 0.
 
 All loops are numba; particles are matched in parallel (prange) because the
 maps are read-only here.
@@ -36,17 +45,30 @@ import numpy as np
 from numba import njit, prange
 
 from cslam.config import GridConfig, MatcherConfig
-from cslam.grid import HITS, SUMX, SUMY, VISITS, tile_of
+from numba.cpython.unsafe.numbers import trailing_zeros
 
-FULLNESS = 0.1  # GMapping's m_fullnessThreshold
+from cslam.grid import BLK, FULLNESS, HITS, OCC, SUMX, SUMY, VISITS, tile_of
+
 FREE_CELL_RATIO = np.sqrt(2.0)  # GMapping's m_freeCellRatio
 MAX_ROUNDS = 200  # bound on hill-climber rounds (each 6 evaluations)
+# Slack of the early stop: far above the rounding of a sum of a few thousand terms <= 1.
+CUT_MARGIN = 1e-6
+EXP_CHUNK = 32  # beams per batch of exp() calls
 FLOOR_SHIFT = 1048576.0
 FLOOR_SHIFT_I = 1048576
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _best_d2(pool, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel):
+def _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy):
+    """Squared distance from (phx, phy) to the mean hit of cell (iy, ix) of tile k (fast-path arithmetic)."""
+    ih = 1.0 / pool[k, iy, ix, HITS]
+    mx = bx + ix * res + pool[k, iy, ix, SUMX] * ih
+    my = by + iy * res + pool[k, iy, ix, SUMY] * ih
+    return (phx - mx) * (phx - mx) + (phy - my) * (phy - my)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel):
     """Squared distance from (phx, phy) to the nearest usable mean hit near cell (ihx, ihy); 1e30 if none."""
     mask = (1 << shift) - 1
     tile = mask + 1
@@ -66,6 +88,25 @@ def _best_d2(pool, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kern
             return best
         bx = ox + (ihx - lx + 0.5) * res  # centre of the tile's cell (0, 0)
         by = oy + (ihy - ly + 0.5) * res
+        w = x_lo >> 6
+        if (x_hi >> 6) == w:
+            # Which window cells are usable (occupied, and not blocked one free step
+            # back) comes from bit words that stay in L1, instead of loading the counts
+            # of every cell and its neighbour (the profile's main cost); only usable
+            # cells are visited, lowest bit first.
+            x0 = lx - kernel
+            sh = x0 - (w << 6)
+            width_mask = (np.int64(1) << (2 * kernel + 1)) - 1
+            for iy in range(ly - kernel, ly + kernel + 1):
+                use = (bits[k, iy, OCC, w] >> sh) & ~(bits[k, iy + ify, BLK, w] >> (sh + ifx)) & width_mask
+                while use != 0:
+                    ix = x0 + trailing_zeros(use)
+                    use &= use - 1
+                    d2 = _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy)
+                    if d2 < best:
+                        best = d2
+            return best
+        # Window across a word of the bits (tiles over 64 cells only): cell by cell.
         for iy in range(ly - kernel, ly + kernel + 1):
             for ix in range(lx - kernel, lx + kernel + 1):
                 v = pool[k, iy, ix, VISITS]
@@ -116,13 +157,27 @@ def _best_d2(pool, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kern
     return best
 
 
+@njit(cache=True, error_model="numpy")
+def _add_exps(total, args, n):
+    """total + exp(args[0]) + ... + exp(args[n - 1]), added in that order.
+
+    No fastmath here: it would let the compiler split the sum into interleaved
+    partial sums; the score stays the sum in beam order.
+    """
+    for j in range(n):
+        total += np.exp(args[j])
+    return total
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _score_lik(pool, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
-               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step):
+def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
+               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, cut):
     """(score, log-likelihood, beams used) of a scan at robot pose (px, py, pth).
 
     `ex`, `ey` are the beam end points in the laser frame (computed once per scan),
-    so a candidate pose costs one rotation per beam.
+    so a candidate pose costs one rotation per beam. Scoring stops early, returning
+    beams used = -1 (and partial sums), once the score cannot reach `cut` even if
+    every remaining beam scored its maximum of 1; -inf never stops.
     """
     c, s = np.cos(pth), np.sin(pth)
     lx = px + c * lo_x - s * lo_y
@@ -137,50 +192,74 @@ def _score_lik(pool, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
     score = 0.0
     lik = 0.0
     used = 0
-    for b in range(0, ex.shape[0], step):
-        phx = lx + cl * ex[b] - sl * ey[b]
-        phy = ly + sl * ex[b] + cl * ey[b]
-        dx = cosb[b] * cl - sinb[b] * sl
-        dy = cosb[b] * sl + sinb[b] * cl
-        # Map coordinates are positive inside the grid, so int() is floor there.
-        gx = (phx - ox) * inv
-        gy = (phy - oy) * inv
-        # floor() by truncation of a shifted value: exact for gx > -FLOOR_SHIFT, and any
-        # cell further out is outside the grid either way.
-        ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
-        ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
-        ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
-        ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-        best = _best_d2(pool, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel)
-        used += 1
-        if best < 1e29:
-            score += np.exp(-best * inv_sigma)
-            lik -= best * inv_lsigma
-        else:
-            lik += no_hit
+    n_beams = (ex.shape[0] + step - 1) // step
+    # exp() is a library call that stalls the beam loop (~40 % of the time once the
+    # window test was cheap): arguments are gathered per chunk of beams and
+    # exponentiated in a tight loop, summed in beam order.
+    args = np.empty(EXP_CHUNK)
+    b = 0
+    nb = ex.shape[0]
+    while b < nb:
+        if score + (n_beams - used) < cut:
+            return score, lik, -1
+        n_args = 0
+        b_end = min(b + EXP_CHUNK * step, nb)
+        while b < b_end:
+            phx = lx + cl * ex[b] - sl * ey[b]
+            phy = ly + sl * ex[b] + cl * ey[b]
+            dx = cosb[b] * cl - sinb[b] * sl
+            dy = cosb[b] * sl + sinb[b] * cl
+            # Map coordinates are positive inside the grid, so int() is floor there.
+            gx = (phx - ox) * inv
+            gy = (phy - oy) * inv
+            # floor() by truncation of a shifted value: exact for gx > -FLOOR_SHIFT, and any
+            # cell further out is outside the grid either way.
+            ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
+            ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
+            ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
+            ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
+            best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel)
+            used += 1
+            b += step
+            if best < 1e29:
+                args[n_args] = -best * inv_sigma
+                n_args += 1
+                lik -= best * inv_lsigma
+            else:
+                lik += no_hit
+        score = _add_exps(score, args, n_args)
     return score, lik, used
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
-           kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik, n_ev0):
+def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
+           kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full,
+           n_ev0, use_cut):
     """GMapping's hill climber from (x0, y0, th0), scoring every `step`-th beam.
 
-    The neighbour a move came from is not scored again (its score is known to be
-    lower), which saves one evaluation in six without changing the path.
-    Evaluated poses go to ev_pose / ev_lik from index n_ev0 on.
-    Returns (x, y, th, score, lik, n_evals) with score and lik over the beams used,
-    n_evals counting from 0 (so including the n_ev0 already stored).
+    Three shortcuts that leave the climb's path, optimum, score and likelihood
+    unchanged: the neighbour a move came from is not scored again (its score is
+    known to be lower); a pose scored before in this climb (bit for bit the same:
+    after a halving, two half steps land where one full step did) takes its stored
+    score; with `use_cut`, a candidate stops being scored once it cannot beat the
+    current best (its stored likelihood is then partial: no Gaussian fit then).
+    Evaluated poses go to ev_pose / ev_lik / ev_score / ev_full from index n_ev0 on.
+    Returns (x, y, th, score, lik, n_evals, n_scored) with score and lik over the
+    beams used, n_evals counting from 0 (so including the n_ev0 already stored),
+    n_scored the poses actually scored (not taken from the store).
     """
     cx, cy, cth = x0, y0, th0
-    cur, cur_l, _ = _score_lik(pool, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+    cur, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
+                               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
     n_ev = n_ev0
     ev_pose[n_ev, 0] = cx
     ev_pose[n_ev, 1] = cy
     ev_pose[n_ev, 2] = cth
     ev_lik[n_ev] = cur_l
+    ev_score[n_ev] = cur
+    ev_full[n_ev] = True
     n_ev += 1
+    n_scored = 1
     best_score = -1.0
     ld = lstep
     ad = astep
@@ -212,15 +291,29 @@ def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ex, 
                 tth += ad
             else:
                 tth -= ad
-            sc, lk, _ = _score_lik(pool, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
-                                   ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+            seen = -1
+            for j in range(n_ev0, n_ev):
+                if ev_pose[j, 0] == tx and ev_pose[j, 1] == ty and ev_pose[j, 2] == tth:
+                    seen = j
+                    break
+            if seen >= 0:
+                sc, lk, full = ev_score[seen], ev_lik[seen], ev_full[seen]
+            else:
+                # A partial score stays below `cur`, and `cur` only grows: never a move.
+                cut = cur - CUT_MARGIN if use_cut else -np.inf
+                sc, lk, used = _score_lik(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
+                                          ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, cut)
+                full = used >= 0
+                n_scored += 1
             if n_ev < ev_lik.shape[0]:
                 ev_pose[n_ev, 0] = tx
                 ev_pose[n_ev, 1] = ty
                 ev_pose[n_ev, 2] = tth
                 ev_lik[n_ev] = lk
+                ev_score[n_ev] = sc
+                ev_full[n_ev] = full
                 n_ev += 1
-            if sc > cur:
+            if full and sc > cur:
                 cur = sc
                 bx, by, bth, bl = tx, ty, tth, lk
                 moved = m
@@ -230,13 +323,13 @@ def _climb(pool, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ex, 
         rounds += 1
         if not (cur > best_score or refinement < iterations) or rounds >= MAX_ROUNDS:
             break
-    return cx, cy, cth, cur, cur_l, n_ev
+    return cx, cy, cth, cur, cur_l, n_ev, n_scored
 
 
 @njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
-def _match_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
-               kernel, sigma, lsigma, null_l, step, climb_step, full_levels, lstep, astep, iterations,
-               out_pose, out_score, out_lik, out_mean, out_cov, out_nev):
+def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
+               kernel, sigma, lsigma, null_l, step, climb_step, full_levels, lstep, astep, iterations, fit,
+               out_pose, out_score, out_lik, out_mean, out_cov, out_nev, out_nscored):
     n = poses.shape[0]
     max_ev = 2 * (6 * MAX_ROUNDS + 1)
     n_full = (ex.shape[0] + step - 1) // step
@@ -248,36 +341,53 @@ def _match_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, e
     # `full_levels` step sizes on the full scan: same step schedule as one climb.
     it_coarse = max(iterations - full_levels, 0)
     fine = 0.5 ** (it_coarse + 1)
+    # Without the Gaussian fit only the moves matter, so hopeless candidates may stop early.
+    use_cut = not fit
     for p in prange(n):
         ev_pose = np.empty((max_ev, 3))
         ev_lik = np.empty(max_ev)
+        ev_score = np.empty(max_ev)
+        ev_full = np.empty(max_ev, dtype=np.bool_)
         x, y, th = poses[p, 0], poses[p, 1], poses[p, 2]
         n_ev = 0
         if coarse:
-            x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
-                                            ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, climb_step,
-                                            lstep, astep, it_coarse, ev_pose, ev_lik, 0)
+            x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
+                                                  lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l,
+                                                  climb_step, lstep, astep, it_coarse, ev_pose, ev_lik, ev_score,
+                                                  ev_full, 0, use_cut)
             for j in range(n_ev):
                 ev_lik[j] *= lik_scale
             if full_levels > 0:
-                x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
-                                                lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step,
-                                                lstep * fine, astep * fine, iterations - it_coarse - 1,
-                                                ev_pose, ev_lik, n_ev)
+                x, y, th, sc, lk, n_ev, n_sc2 = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x,
+                                                       lo_y, lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l,
+                                                       step, lstep * fine, astep * fine, iterations - it_coarse - 1,
+                                                       ev_pose, ev_lik, ev_score, ev_full, n_ev, use_cut)
+                n_sc += n_sc2
             else:
                 # The weight and the min_score test use the full scan at the optimum.
-                sc, lk, _ = _score_lik(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
-                                       ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+                sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
+                                       ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
+                n_sc += 1
         else:
-            x, y, th, sc, lk, n_ev = _climb(pool, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
-                                            ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step,
-                                            lstep, astep, iterations, ev_pose, ev_lik, 0)
+            x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
+                                                  lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step,
+                                                  lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full, 0,
+                                                  use_cut)
+        out_nscored[p] = n_sc
         out_pose[p, 0] = x
         out_pose[p, 1] = y
         out_pose[p, 2] = th
         out_score[p] = sc
         out_lik[p] = lk
         out_nev[p] = n_ev
+        if not fit:
+            out_mean[p, 0] = x
+            out_mean[p, 1] = y
+            out_mean[p, 2] = th
+            for a in range(3):
+                for b in range(3):
+                    out_cov[p, a, b] = np.nan
+            continue
         # Gaussian fit of the likelihood over the evaluated poses (angles relative to the optimum).
         lmax = ev_lik[0]
         for j in range(n_ev):
@@ -318,11 +428,11 @@ def _match_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, e
 
 
 @njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
-def _lik_all(pool, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
+def _lik_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
              kernel, sigma, lsigma, null_l, step, out_score, out_lik):
     for p in prange(poses.shape[0]):
-        sc, lk, _ = _score_lik(pool, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
-                               lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step)
+        sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
+                               lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
         out_score[p] = sc
         out_lik[p] = lk
 
@@ -335,7 +445,12 @@ def _check_poses(grids, poses: np.ndarray) -> None:
 
 
 class MatchResult:
-    """Per-particle results of one matching pass (arrays over particles)."""
+    """Per-particle results of one matching pass (arrays over particles).
+
+    `mean` / `cov` are the Gaussian fit when the match was asked for it (else the
+    optimum and NaN); `n_evals` counts the poses the climb visited (GMapping's
+    count), `n_scored` those actually scored (the rest were known from before).
+    """
 
     def __init__(self, n: int) -> None:
         self.poses = np.empty((n, 3))
@@ -344,6 +459,7 @@ class MatchResult:
         self.mean = np.empty((n, 3))
         self.cov = np.empty((n, 3, 3))
         self.n_evals = np.empty(n, dtype=np.int64)
+        self.n_scored = np.empty(n, dtype=np.int64)
 
 
 class ScanMatcher:
@@ -367,7 +483,7 @@ class ScanMatcher:
         return np.ascontiguousarray(r * cb), np.ascontiguousarray(r * sb), cb, sb
 
     def match(self, grids, poses: np.ndarray, ranges: np.ndarray, cosb: np.ndarray, sinb: np.ndarray,
-              laser_offset=(0.0, 0.0, 0.0)) -> MatchResult:
+              laser_offset=(0.0, 0.0, 0.0), *, fit: bool | None = None) -> MatchResult:
         """Hill-climb every particle's pose in its own map.
 
         Args:
@@ -375,6 +491,10 @@ class ScanMatcher:
             poses: (N, 3) start poses (motion-model samples).
             ranges, cosb, sinb: real returns of the scan and their beam directions.
             laser_offset: laser pose in the robot frame.
+            fit: fit the Gaussian around the optimum (mean, cov); None: only when the
+                proposal samples from it (`proposal: gaussian`). Without the fit the
+                climb skips candidates that cannot win: same optimum, score and
+                likelihood, less work.
         Returns:
             MatchResult with the optimum, its score and log-likelihood, and the Gaussian fit.
         """
@@ -385,11 +505,14 @@ class ScanMatcher:
         res = MatchResult(n)
         step = c.lskip + 1
         climb_step = max(c.lskip, c.climb_lskip) + 1
-        _match_all(grids.pool, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
+        if fit is None:
+            fit = c.proposal == "gaussian"
+        _match_all(grids.pool, grids.bits, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
                    grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
                    c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, step, climb_step, c.climb_full_levels,
                    c.lstep, c.astep,
-                   c.iterations, res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals)
+                   c.iterations, bool(fit), res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals,
+                   res.n_scored)
         res.poses[:, 2] = (res.poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
         res.mean[:, 2] = (res.mean[:, 2] + np.pi) % (2 * np.pi) - np.pi
         return res
@@ -403,7 +526,7 @@ class ScanMatcher:
         n = poses.shape[0]
         score = np.empty(n)
         lik = np.empty(n)
-        _lik_all(grids.pool, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
+        _lik_all(grids.pool, grids.bits, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
                  grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
                  c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, c.lskip + 1, score, lik)
         return score, lik

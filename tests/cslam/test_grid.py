@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cslam.config import GridConfig
-from cslam.grid import HITS, VISITS, TiledGrids, returns_of
+from cslam.grid import BLK, HITS, OCC, VISITS, TiledGrids, cell_bits, returns_of
 from cslam.scan import ScanSpec
 
 RES = 0.05
@@ -101,3 +101,60 @@ def test_copy_maps_shares_tiles_without_copying():
     assert np.array_equal(g.channels(2), g.channels(0))
     with pytest.raises(ValueError, match="one source per particle"):
         g.copy_maps(np.array([0, 0]))
+
+
+def test_cell_bits_follow_gmapping_fullness_at_the_boundary():
+    # OCC: hits > 0.1 visits; BLK: hits >= 0.1 visits; unknown cells neither.
+    pool = np.zeros((1, 64, 64, 4), dtype=np.float32)
+    for x, (h, v) in {0: (1, 10), 1: (2, 10), 2: (0, 5), 3: (0, 0), 63: (3, 3)}.items():
+        pool[0, 7, x, HITS], pool[0, 7, x, VISITS] = h, v
+    bits = cell_bits(pool)
+    assert bits.shape == (1, 64, 2, 1)
+    occ, blk = int(bits[0, 7, OCC, 0]), int(bits[0, 7, BLK, 0])
+    assert occ == 0b10 - (1 << 63) and blk == 0b11 - (1 << 63)  # bit 63 is the sign bit of int64
+    assert not bits[0, :7].any() and not bits[0, 8:].any()
+    wide = cell_bits(np.zeros((2, 128, 128, 4), dtype=np.float32))
+    assert wide.shape == (2, 128, 2, 2)  # two 64-bit words per row
+
+
+@pytest.mark.parametrize("tile_cells", [8, 32, 128])
+def test_cell_bits_kept_in_step_with_counts(tile_cells):
+    # Integration into shared, copied-on-write and resampled maps, with pool growth,
+    # leaves every tile in use with the bits recomputed from scratch.
+    spec = ScanSpec.uniform(90, -np.pi, 2 * np.pi / 90, 0.1, 6.0)
+    g = TiledGrids(GridConfig(resolution_m=RES, initial_size_m=4.0, tile_cells=tile_cells), 4)
+    rng = np.random.default_rng(3)
+    for k in range(12):
+        ranges = rng.uniform(0.2, 7.0, 90)
+        ranges[rng.random(90) < 0.1] = np.nan
+        poses = np.array([1.0, 0.5, 0.0]) * k * 0.1 + rng.normal(0, 0.05, (4, 3))
+        g.integrate(poses, *returns_of(spec, ranges), max_urange_m=5.0)
+        if k % 4 == 3:
+            g.resample(rng.integers(0, 4, 4))
+    used = np.unique(g.tables[g.tables >= 0])
+    assert used.size > 4 and (tile_cells == 128 or g.pool.shape[0] > 64)  # small tiles: the pool grew
+    assert np.array_equal(g.bits[used], cell_bits(g.pool[used]))
+    assert g.bits[used].any()
+
+
+def test_parallel_integration_gives_the_same_maps_and_tiles():
+    # Two passes (claim tiles one particle after another, then write in parallel)
+    # leave the same counts, bits, tables and free list as one pass per particle.
+    spec = ScanSpec.uniform(120, -np.pi, 2 * np.pi / 120, 0.1, 8.0)
+    grids = [TiledGrids(GridConfig(resolution_m=RES, initial_size_m=4.0, tile_cells=16), 5) for _ in range(2)]
+    rng = np.random.default_rng(8)
+    for k in range(8):
+        ranges = rng.uniform(0.3, 9.0, 120)
+        poses = np.array([0.3, 0.2, 0.1]) * k + rng.normal(0, 0.05, (5, 3))
+        draw = rng.integers(0, 5, 5) if k % 3 == 2 else None
+        for g, parallel in zip(grids, (False, True)):
+            g.integrate(poses, *returns_of(spec, ranges), max_urange_m=6.0, parallel=parallel)
+            if draw is not None:
+                g.resample(draw)
+    a, b = grids
+    assert a.pool.shape == b.pool.shape and a.pool.shape[0] > 64
+    assert np.array_equal(a.tables, b.tables) and np.array_equal(a.refcount, b.refcount)
+    assert a.n_free == b.n_free and np.array_equal(a.free_stack[: a.n_free], b.free_stack[: b.n_free])
+    used = np.unique(a.tables[a.tables >= 0])
+    assert np.array_equal(a.pool[used], b.pool[used]) and np.array_equal(a.bits[used], b.bits[used])
+    assert a.pool[used, :, :, HITS].sum() > 100

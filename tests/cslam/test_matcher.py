@@ -37,7 +37,7 @@ def test_recovers_known_offset_within_1cm_and_half_degree(offset):
     m = ScanMatcher(MatcherConfig(kernel_size=1, sigma=0.002, max_urange_m=8.0))
     starts = np.array([TRUE + [0.2, 0.0, 0.0], TRUE + [0.0, -0.2, np.deg2rad(5)],
                        TRUE + [0.14, 0.14, -np.deg2rad(5)]])
-    res = m.match(g, starts, r, c, s, offset)
+    res = m.match(g, starts, r, c, s, offset, fit=True)
     err_xy = np.hypot(*(res.poses[:, :2] - TRUE[:2]).T)
     err_th = np.abs(np.rad2deg(res.poses[:, 2] - TRUE[2]))
     assert np.all(err_xy < 0.01), err_xy

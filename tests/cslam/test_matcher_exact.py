@@ -1,0 +1,148 @@
+"""Scan matcher shortcuts (pose store, early stop, cell bits) leave GMapping's climb unchanged."""
+
+import numpy as np
+import pytest
+
+from cslam.bench_rbpf import cast_scan, room_segments
+from cslam.config import GridConfig, MatcherConfig
+from cslam.grid import TiledGrids, returns_of
+from cslam.matcher import ScanMatcher, _score_lik
+from cslam.motion import compose
+from cslam.scan import ScanSpec
+
+TRUE = np.array([3.1, 2.4, 0.3])
+SPEC = ScanSpec.uniform(180, -np.pi / 2, np.deg2rad(1.0), 0.0, 8.0)
+
+
+def _room_map(tile_cells=32, n_particles=1, n_scans=20, noise_m=0.01):
+    segs = room_segments(8.0, 6.0)
+    g = TiledGrids(GridConfig(resolution_m=0.05, initial_size_m=12.0, tile_cells=tile_cells), 1,
+                   centre_xy=(4.013, 3.021))
+    rng = np.random.default_rng(11)
+    for d in rng.uniform([-0.4, -0.4, -0.2], [0.4, 0.4, 0.2], (n_scans, 3)):
+        p = compose(TRUE, d)
+        r = cast_scan(segs, p, SPEC.angles_rad, SPEC.max_range_m) + rng.normal(0, noise_m, SPEC.n_beams)
+        g.integrate(p[None], *returns_of(SPEC, r), max_urange_m=8.0)
+    g.tables = np.repeat(g.tables, n_particles, axis=0)
+    g.recount()
+    scan = cast_scan(segs, TRUE, SPEC.angles_rad, SPEC.max_range_m)
+    return g, returns_of(SPEC, scan)
+
+
+def _starts(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return TRUE + rng.normal(0, [0.08, 0.08, 0.04], (n, 3))
+
+
+def _reference_climb(m, g, start, r, c, s):
+    """GMapping's hill climber in plain Python, every candidate scored by `likelihood`."""
+    cfg = m.config
+    view = g.subset(np.zeros(1, dtype=int))
+
+    def score(p):
+        return float(m.likelihood(view, np.asarray(p, dtype=np.float64)[None], r, c, s)[0][0])
+
+    pose = np.array(start, dtype=np.float64)
+    cur, n_ev = score(pose), 1
+    ld, ad, refinement, best, came, rounds = cfg.lstep, cfg.astep, 0, -1.0, -1, 0
+    moves = np.array([[1, 0, 0], [-1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64)
+    while True:
+        if best >= cur:
+            refinement += 1
+            ld *= 0.5
+            ad *= 0.5
+            came = -1
+        best = cur
+        nxt, moved = pose, -1
+        for k in range(6):
+            if k == came:
+                continue
+            cand = pose + moves[k] * np.array([ld, ld, ad])
+            sc = score(cand)
+            n_ev += 1
+            if sc > cur:
+                cur, nxt, moved = sc, cand, k
+        pose = nxt
+        came = moved ^ 1 if moved >= 0 else -1
+        rounds += 1
+        if not (cur > best or refinement < cfg.iterations) or rounds >= 200:
+            return pose, cur, n_ev
+
+
+def test_climb_matches_plain_gmapping_climb():
+    # The compiled climb (pose store, early stop, bit window) follows the plain one
+    # move for move: same optimum, same number of visited poses.
+    g, (r, c, s) = _room_map(n_particles=4)
+    m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
+    starts = _starts(4)
+    res = m.match(g, starts, r, c, s)
+    for p in range(4):
+        pose, score, n_ev = _reference_climb(m, g, starts[p], r, c, s)
+        assert np.allclose(res.poses[p, :2], pose[:2], atol=1e-12)
+        assert abs(res.poses[p, 2] - pose[2]) < 1e-12
+        assert res.score[p] == pytest.approx(score, rel=1e-12)
+        assert res.n_evals[p] == n_ev
+
+
+def test_fit_off_gives_the_same_optimum_with_fewer_poses_scored():
+    g, (r, c, s) = _room_map(n_particles=6)
+    m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
+    starts = _starts(6, seed=1)
+    full = m.match(g, starts, r, c, s, fit=True)
+    fast = m.match(g, starts, r, c, s, fit=False)
+    # Bit for bit: the early stop only drops candidates that cannot win.
+    assert np.array_equal(full.poses, fast.poses)
+    assert np.array_equal(full.score, fast.score) and np.array_equal(full.log_lik, fast.log_lik)
+    assert np.array_equal(full.n_evals, fast.n_evals)
+    # Revisited poses are not scored again.
+    assert np.all(full.n_scored <= full.n_evals) and full.n_scored.sum() < full.n_evals.sum()
+    assert np.array_equal(full.n_scored, fast.n_scored)
+    # No fit: mean is the optimum and cov is NaN; with the fit both are proper.
+    assert np.array_equal(fast.mean, fast.poses) and np.isnan(fast.cov).all()
+    assert np.isfinite(full.cov).all() and np.all(np.linalg.eigvalsh(full.cov) > -1e-12)
+
+
+@pytest.mark.parametrize("proposal, fitted", [("optimum", False), ("gaussian", True)])
+def test_fit_by_default_only_for_the_gaussian_proposal(proposal, fitted):
+    g, (r, c, s) = _room_map(n_particles=2)
+    res = ScanMatcher(MatcherConfig(max_urange_m=8.0, proposal=proposal)).match(g, _starts(2), r, c, s)
+    assert np.isfinite(res.cov).all() == fitted
+
+
+def test_early_stop_only_when_the_score_cannot_reach_the_cut():
+    g, (r, c, s) = _room_map()
+    m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
+    ex, ey, cb, sb = m._beams(r, c, s)
+    cfg = m.config
+    rng = np.random.default_rng(4)
+    stopped = 0
+    for pose in TRUE + rng.normal(0, [0.1, 0.1, 0.05], (40, 3)):
+        args = (g.pool, g.bits, g.tables[0], g.shift, float(g.origin[0]), float(g.origin[1]), g.res, *pose,
+                0.0, 0.0, 0.0, ex, ey, cb, sb, cfg.kernel_size, cfg.sigma, cfg.lsigma, cfg.null_likelihood, 1)
+        score, lik, used = _score_lik(*args, -np.inf)
+        assert used == ex.size and 0.0 <= score <= ex.size
+        for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):
+            sc_cut, _, used_cut = _score_lik(*args, cut)
+            if used_cut < 0:
+                stopped += 1
+                assert score < cut  # stopped: the full score is indeed below the cut
+                assert sc_cut <= score + 1e-9
+            else:
+                assert sc_cut == score
+        assert _score_lik(*args, score - 1.0)[2] == ex.size  # reachable: never stopped
+    assert stopped > 20
+
+
+@pytest.mark.parametrize("tile_cells", [8, 64, 128])
+def test_tile_size_does_not_change_the_likelihood(tile_cells):
+    # The bit window (one word per row up to 64 cells, two at 128) and the
+    # cell-by-cell path at tile borders agree with 32-cell tiles (to float32
+    # rounding: the border path takes the mean hit in float32).
+    g32, (r, c, s) = _room_map(32)
+    g, _ = _room_map(tile_cells)
+    m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
+    poses = TRUE + np.random.default_rng(2).normal(0, [0.05, 0.05, 0.03], (12, 3))
+    base = np.stack(m.likelihood(g32.subset(np.zeros(12, int)), poses, r, c, s))
+    got = np.stack(m.likelihood(g.subset(np.zeros(12, int)), poses, r, c, s))
+    np.testing.assert_allclose(got, base, rtol=1e-7, atol=1e-7)
+    assert np.median(base[0]) > 0.5 * r.size  # the poses do see the walls
