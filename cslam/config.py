@@ -5,7 +5,8 @@ the field comments) so a GMapping configuration translates one to one.
 
 Two profiles ship:
 - `sick`: GMapping's defaults for SICK-type lasers in CARMEN logs (30 particles,
-  linearUpdate 1.0, angularUpdate 0.5), one configuration for every such log.
+  linearUpdate 1.0, angularUpdate 0.5), one configuration for every such log,
+  plus the recovery search (`cslam.recovery`, not in GMapping).
 - `turtlebot3`: the TurtleBot3 gmapping configuration (100 particles, 0.05 m,
   maxUrange 3.0, linearUpdate 1.0, angularUpdate 0.2, minimumScore 50).
 
@@ -16,6 +17,7 @@ YAML layout (every section and key optional; unknown keys are refused)::
     motion: {srr: 0.1, srt: 0.2, str: 0.1, stt: 0.2}
     matcher: {sigma: 0.05, max_urange_m: 30.0}
     filter: {particles: 30, resample_threshold: 0.5}
+    recovery: {min_fraction: 0.6}   # wide search on poorly matched scans; 0 disables
 """
 
 from __future__ import annotations
@@ -169,6 +171,55 @@ class FilterConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """Recovery search for scans the hill climber could not match (not in GMapping).
+
+    When the best particle's climb ends with a poor match (score per usable beam
+    below `min_fraction`: the whole filter has lost track, e.g. in a fast turn the
+    odometry's yaw is off by more than the climb's reach), every particle scores a
+    grid of candidate poses around its motion-model pose with the matcher's own
+    score (yaw within +/- yaw_window_rad, x and y within +/- xy_window_m), climbs
+    from the `starts` best; the search is taken if the best particle's score per
+    usable beam rose by at least `min_gain`, and then each particle keeps the
+    better of its two results.
+    Scans whose best match clears the threshold are processed exactly as without it.
+
+    Attributes:
+        min_fraction: trigger level of score / usable beams (each beam scores at
+            most 1); 0 disables the search.
+        yaw_window_rad: half width of the yaw window, rad.
+        yaw_step_rad: yaw spacing of the candidates, rad.
+        xy_window_m: half width of the x and y window, m.
+        xy_step_m: x and y spacing of the candidates, m.
+        starts: number of best candidates the climber starts from.
+        min_gain: least gain of the best particle's score per usable beam for
+            the search to be taken (a small gain is another local optimum of an
+            ambiguous scan, not a recovery).
+    """
+
+    min_fraction: float = 0.0
+    yaw_window_rad: float = 0.436
+    yaw_step_rad: float = 0.0175
+    xy_window_m: float = 0.2
+    xy_step_m: float = 0.1
+    starts: int = 3
+    min_gain: float = 0.1
+
+    def validate(self) -> None:
+        _in_range("recovery.min_fraction", self.min_fraction, 0.0, 1.0)
+        _in_range("recovery.yaw_window_rad", self.yaw_window_rad, 0.0, 3.1416)
+        _positive("recovery.yaw_step_rad", self.yaw_step_rad)
+        _in_range("recovery.xy_window_m", self.xy_window_m, 0.0, 2.0)
+        _positive("recovery.xy_step_m", self.xy_step_m)
+        _int_range("recovery.starts", self.starts, 1, 50)
+        _in_range("recovery.min_gain", self.min_gain, 0.0, 1.0)
+        n_yaw = 2 * int(self.yaw_window_rad / self.yaw_step_rad) + 1
+        n = n_yaw * (2 * int(self.xy_window_m / self.xy_step_m) + 1) ** 2
+        if n > 200_000:
+            raise InputError(f"recovery: {n} candidate poses per particle; widen the steps or narrow the windows")
+
+
+@dataclass(frozen=True)
 class SlamConfig:
     """Everything the RBPF needs, one section per concern."""
 
@@ -176,6 +227,7 @@ class SlamConfig:
     motion: MotionConfig = field(default_factory=MotionConfig)
     matcher: MatcherConfig = field(default_factory=MatcherConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
 
     def validate(self) -> "SlamConfig":
         """Check every section; returns self. Raises InputError naming the field."""
@@ -183,6 +235,7 @@ class SlamConfig:
         self.motion.validate()
         self.matcher.validate()
         self.filter.validate()
+        self.recovery.validate()
         return self
 
     def with_particles(self, n: int) -> "SlamConfig":
@@ -192,7 +245,8 @@ class SlamConfig:
         return dataclasses.asdict(self)
 
 
-_SECTIONS = {"grid": GridConfig, "motion": MotionConfig, "matcher": MatcherConfig, "filter": FilterConfig}
+_SECTIONS = {"grid": GridConfig, "motion": MotionConfig, "matcher": MatcherConfig, "filter": FilterConfig,
+             "recovery": RecoveryConfig}
 
 PROFILES: dict[str, SlamConfig] = {
     "sick": SlamConfig(
@@ -200,6 +254,9 @@ PROFILES: dict[str, SlamConfig] = {
         motion=MotionConfig(),
         matcher=MatcherConfig(max_urange_m=80.0),
         filter=FilterConfig(particles=30, linear_update=1.0, angular_update=0.5),
+        # Not in GMapping: a wide search when the best match is poor (fr079's fast
+        # turns); aces' scans all clear 0.55, and a search is taken only on a clear gain.
+        recovery=RecoveryConfig(min_fraction=0.6),
     ),
     "turtlebot3": SlamConfig(
         grid=GridConfig(initial_size_m=20.0),

@@ -1,13 +1,24 @@
-"""Resident memory of this process and its worker processes (Linux /proc), in MB.
+"""Memory of long runs: resident memory of processes, and compact per-reading rows.
 
-Used by long runs to show that memory stays flat: the runner samples it at
-every map exchange. Where /proc is absent the figures are NaN, never invented.
+`rss_mb` / `total_rss_mb` read the resident memory of this process and its
+worker processes (Linux /proc), in MB: the runner samples it at every map
+exchange to show that memory stays flat. `anon_rss_mb` is its anonymous part
+(heap, arrays): resident file pages (shared libraries, mapped code) come and go
+with the kernel's page reclaim and with code first run late, so RSS moves by
+tens of MB between identical runs, while a leak shows in the anonymous part.
+Where /proc is absent the figures are NaN, never invented.
+
+`RowBuffer` keeps what legitimately grows with the readings (a time, a pose per
+reading) as float64 rows in one array, 8 bytes a number, instead of a list of
+small arrays (about 150 bytes of Python objects per row).
 """
 
 from __future__ import annotations
 
 import os
 from typing import Iterable
+
+import numpy as np
 
 _PAGE_MB = os.sysconf("SC_PAGE_SIZE") / 1e6 if hasattr(os, "sysconf") else 4096 / 1e6
 
@@ -22,11 +33,73 @@ def rss_mb(pid: int | None = None) -> float:
         return float("nan")
 
 
-def total_rss_mb(pids: Iterable[int]) -> float:
-    """This process plus the given worker processes (dead ones count 0)."""
-    total = rss_mb()
+def anon_rss_mb(pid: int | None = None) -> float:
+    """Resident anonymous memory (RssAnon) of `pid` (default: this process), MB; NaN if unknown."""
+    path = f"/proc/{pid or os.getpid()}/status"
+    try:
+        with open(path) as f:
+            for line in f:
+                if line.startswith("RssAnon:"):
+                    return int(line.split()[1]) * 1024 / 1e6
+    except (OSError, ValueError, IndexError):
+        pass
+    return float("nan")
+
+
+def total_rss_mb(pids: Iterable[int], measure=rss_mb) -> float:
+    """This process plus the given worker processes (dead ones count 0).
+
+    Args:
+        pids: the worker processes.
+        measure: `rss_mb` (default) or `anon_rss_mb`.
+    """
+    total = measure()
     for pid in pids:
-        r = rss_mb(pid)
+        r = measure(pid)
         if r == r:  # not NaN: the process still exists
             total += r
     return total
+
+
+class RowBuffer:
+    """Rows of `width` numbers appended one at a time (amortised O(1)).
+
+    Capacity doubles when full; only the used rows are copied, so the unused
+    tail is not resident until written.
+
+    Args:
+        width: numbers per row (0: a 1-D buffer of scalars).
+        capacity: initial number of rows.
+        dtype: the numbers' type.
+
+    Raises:
+        ValueError: a negative width or a capacity below 1.
+    """
+
+    def __init__(self, width: int = 0, capacity: int = 1024, dtype=np.float64) -> None:
+        if width < 0 or capacity < 1:
+            raise ValueError(f"RowBuffer: width must be >= 0 and capacity >= 1, got {width}, {capacity}")
+        self._shape = (width,) if width else ()
+        self._data = np.empty((capacity, *self._shape), dtype=dtype)
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def append(self, row) -> None:
+        """Append one row (a scalar when width is 0)."""
+        if self._n == self._data.shape[0]:
+            data = np.empty((2 * self._n, *self._shape), dtype=self._data.dtype)
+            data[: self._n] = self._data
+            self._data = data
+        self._data[self._n] = row
+        self._n += 1
+
+    def array(self) -> np.ndarray:
+        """A copy of the rows, (n,) or (n, width)."""
+        return self._data[: self._n].copy()
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes allocated (capacity, not only the rows in use)."""
+        return int(self._data.nbytes)

@@ -8,7 +8,8 @@ One update per laser reading (Grisetti, Stachniss, Burgard 2007; OpenSLAM GMappi
    each particle's pose is refined by the scan matcher in its own map (improved
    proposal: the optimum, or a sample from the Gaussian fitted around it), a match
    scoring below `min_score` keeps the motion-model pose; the particle's log weight
-   grows by the observation log-likelihood at its pose;
+   grows by the observation log-likelihood at its pose; when even the best
+   particle's match is poor, a wider search (`cslam.recovery`) runs first;
 3. weights are normalised with GMapping's smoothing gain 1 / (ogain * N); when
    N_eff < resample_threshold * N the particles are drawn again (low variance) and
    the weights reset;
@@ -34,7 +35,9 @@ from cslam.config import SlamConfig, get_grid, get_matcher, get_motion_model
 from cslam.errors import InputError
 from cslam.grid import returns_of
 from cslam.maps import OccupancyMap
+from cslam.memory import RowBuffer
 from cslam.motion import compose, relative, wrap
+from cslam.recovery import RecoverySearch, usable_beams
 from cslam.resample import low_variance_resample, neff, normalize_log_weights
 from cslam.scan import ScanSpec
 
@@ -62,18 +65,23 @@ class Rbpf:
         self.grids = get_grid(config, n, centre_xy=tuple(np.asarray(initial_pose, dtype=np.float64)[:2]))
         self.motion = get_motion_model(config, self.rng)
         self.matcher = get_matcher(config)
+        self.recovery = RecoverySearch(config.recovery, self.matcher)
         self._laser_offset = np.asarray(spec.laser_offset, dtype=np.float64)
-        # Trajectory tree.
+        # Trajectory tree: nodes in creation order, so a parent's index is below its
+        # children's; nodes [0, _tree_stable) are ancestors of every particle.
         self._node_parent = np.empty(1024, dtype=np.int64)
         self._node_pose = np.empty((1024, 3))
         self._node_reading = np.empty(1024, dtype=np.int64)
         self._n_nodes = 0
+        self._tree_stable = 0
+        self.n_tree_compactions = 0
         self.node_of = np.full(n, -1, dtype=np.int64)
-        self._reading_t: list[float] = []
+        # Per-reading rows in flat arrays (32 B a reading), not lists of Python objects.
+        self._reading_t = RowBuffer()
         # Update triggers.
         self._odom_last: np.ndarray | None = None
         self._raw_last: tuple[float, np.ndarray] | None = None  # (t, odometry as given) of the last reading
-        self._scan_odom: list[np.ndarray] = []
+        self._scan_odom = RowBuffer(3)
         self._lin = 0.0
         self._ang = 0.0
         self._last_update_t = -np.inf
@@ -163,9 +171,7 @@ class Rbpf:
 
     def scan_odometry(self) -> np.ndarray:
         """(n_readings, 3) odometry pose used for each reading (lag-corrected)."""
-        if not self._scan_odom:
-            return np.zeros((0, 3))
-        return np.array(self._scan_odom)
+        return self._scan_odom.array()
 
     def _laser_poses(self, poses: np.ndarray) -> np.ndarray:
         return compose(poses, self._laser_offset[None, :])
@@ -174,6 +180,9 @@ class Rbpf:
         mc = self.config.matcher
         off = self.spec.laser_offset
         res = self.matcher.match(self.grids, self.poses, r, cb, sb, off)
+        n_beams = usable_beams(r, mc)
+        if self.recovery.triggered(res.score, n_beams):
+            self.recovery.search(self.grids, self.poses, res, r, cb, sb, off, n_beams)
         ok = res.score > mc.min_score
         self.n_match_refused += int((~ok).sum())
         new = self.poses.copy()
@@ -232,16 +241,87 @@ class Rbpf:
     def _add_nodes(self, reading: int) -> None:
         need = self._n_nodes + self.n
         if need > self._node_parent.size:
-            cap = max(2 * self._node_parent.size, need)
-            self._node_parent = np.resize(self._node_parent, cap)
-            self._node_reading = np.resize(self._node_reading, cap)
-            self._node_pose = np.resize(self._node_pose, (cap, 3))
+            # Full: drop dead branches first; grow only if that left under half free,
+            # so a compaction (linear in the nodes it keeps) is amortised over
+            # at least cap / (2 n) processed scans.
+            self.compact_tree()
+            need = self._n_nodes + self.n
+            if 2 * need > self._node_parent.size:
+                self._grow_tree(max(2 * self._node_parent.size, 2 * need))
         sl = slice(self._n_nodes, need)
         self._node_parent[sl] = self.node_of
         self._node_pose[sl] = self.poses
         self._node_reading[sl] = reading
         self.node_of = np.arange(self._n_nodes, need, dtype=np.int64)
         self._n_nodes = need
+
+    def _grow_tree(self, cap: int) -> None:
+        """Move the node arrays into capacity `cap` (only the used part is copied, so
+        the new tail stays untouched, not resident, until nodes fill it)."""
+        used = self._n_nodes
+        parent = np.empty(cap, dtype=np.int64)
+        pose = np.empty((cap, 3))
+        reading = np.empty(cap, dtype=np.int64)
+        parent[:used] = self._node_parent[:used]
+        pose[:used] = self._node_pose[:used]
+        reading[:used] = self._node_reading[:used]
+        self._node_parent, self._node_pose, self._node_reading = parent, pose, reading
+
+    def compact_tree(self) -> int:
+        """Drop the trajectory nodes that no particle descends from any more.
+
+        GMapping frees a trajectory node once no particle references it; here the
+        live nodes are found by walking from every particle's newest node to its
+        parents, one generation per step for all particles at once, and stopping at
+        the prefix already known to be shared by all; the live nodes are then moved
+        to the front in their order, indices remapped. Every particle's trajectory
+        (`trajectory_of`) is unchanged, and so is the filter (it never reads the tree).
+
+        Returns:
+            The number of nodes dropped.
+        """
+        n_nodes = self._n_nodes
+        if n_nodes == 0:
+            return 0
+        parent = self._node_parent[:n_nodes]
+        stable = self._tree_stable
+        alive = np.zeros(n_nodes, dtype=bool)
+        alive[:stable] = True
+        # The first single node met while every lineage is still being followed is
+        # the particles' most recent common ancestor: it and its ancestors stay
+        # shared by all particles for good, so later walks can stop there.
+        mrca = -1
+        following_all = True
+        frontier = np.unique(self.node_of)
+        while True:
+            if following_all and mrca < 0 and frontier.size == 1 and frontier[0] >= stable:
+                mrca = int(frontier[0])
+            live = frontier[frontier >= stable]  # also drops the roots' parent, -1
+            if live.size < frontier.size:
+                following_all = False
+            if live.size == 0:
+                break
+            alive[live] = True
+            frontier = np.unique(parent[live])
+        keep = np.flatnonzero(alive)
+        k = int(keep.size)
+        dropped = n_nodes - k
+        if mrca >= 0:
+            # Kept nodes below the MRCA are exactly its ancestors (a descendant has a
+            # larger index), so after the move [0, new index of MRCA] is the prefix.
+            self._tree_stable = int(np.searchsorted(keep, mrca)) + 1
+        self.n_tree_compactions += 1
+        if dropped == 0:
+            return 0
+        new_index = np.full(n_nodes, -1, dtype=np.int64)
+        new_index[keep] = np.arange(k, dtype=np.int64)
+        kept_parent = parent[keep]
+        self._node_parent[:k] = np.where(kept_parent >= 0, new_index[np.maximum(kept_parent, 0)], -1)
+        self._node_pose[:k] = self._node_pose[keep]
+        self._node_reading[:k] = self._node_reading[keep]
+        self.node_of = np.where(self.node_of >= 0, new_index[np.maximum(self.node_of, 0)], -1)
+        self._n_nodes = k
+        return dropped
 
     # ---- results ------------------------------------------------------------------
     @property
@@ -282,7 +362,7 @@ class Rbpf:
         if chain.size == 0:
             return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
         readings = self._node_reading[chain]
-        t = np.asarray(self._reading_t)[readings]
+        t = self._reading_t.array()[readings]
         return readings, t, self._node_pose[chain].copy()
 
     def best_trajectory(self) -> tuple[np.ndarray, np.ndarray]:
@@ -294,3 +374,32 @@ class Rbpf:
         """Bytes held by maps (tiles in use, tables) and the trajectory tree."""
         tree = self._node_parent.nbytes + self._node_pose.nbytes + self._node_reading.nbytes
         return self.grids.memory_bytes() + tree
+
+    def memory_parts(self) -> dict[str, int]:
+        """What the filter holds, part by part (to tell a leak from legitimate growth).
+
+        Returns:
+            Counts and bytes: `tiles_in_use` / `pool_tiles` (copy-on-write tiles
+            referenced / allocated in the pool) and their bytes, `map_tables_bytes`,
+            `tree_nodes` / `tree_capacity_nodes` and `tree_bytes` (allocated),
+            `per_reading_bytes` (the time and odometry kept for every reading,
+            allocated), `readings`, `processed`.
+        """
+        g = self.grids
+        # a tile is its count channels plus its occupancy bit words (`grid.cell_bits`)
+        tile_b = int(g.pool[0].nbytes + g.bits[0].nbytes)
+        cap = int(self._node_parent.size)
+        per_reading = self._reading_t.nbytes + self._scan_odom.nbytes
+        return {
+            "tiles_in_use": int(g.unique_tiles()),
+            "pool_tiles": int(g.pool.shape[0]),
+            "tiles_in_use_bytes": int(g.unique_tiles()) * tile_b,
+            "pool_bytes": int(g.pool.nbytes + g.bits.nbytes),
+            "map_tables_bytes": int(g.tables.nbytes),
+            "tree_nodes": int(self._n_nodes),
+            "tree_capacity_nodes": cap,
+            "tree_bytes": int(self._node_parent.nbytes + self._node_pose.nbytes + self._node_reading.nbytes),
+            "per_reading_bytes": int(per_reading),
+            "readings": int(self.n_readings),
+            "processed": int(self.n_processed),
+        }

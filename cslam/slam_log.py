@@ -76,6 +76,19 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
     }
 
 
+def recovery_counts(f: Rbpf) -> dict[str, int]:
+    """The recovery search's counts for metrics.json (see `cslam.recovery`).
+
+    Returns:
+        `recovery_triggers` (scans whose best match was poor, searched),
+        `recovery_taken` (of those, scans where the search was taken),
+        `recovery_particles_replaced` (particle matches replaced in them).
+    """
+    r = f.recovery
+    return {"recovery_triggers": int(r.n_triggers), "recovery_taken": int(r.n_recovered),
+            "recovery_particles_replaced": int(r.n_improved)}
+
+
 def peak_rss_mb() -> float:
     """Peak resident memory of this process in MB (Linux reports kB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

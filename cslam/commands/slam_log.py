@@ -35,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
     from cslam.io.logs import read_log
     from cslam.io.mapserver import save_map
     from cslam.io.tum import write_tum
-    from cslam.slam_log import peak_rss_mb, run_filter, save_png
+    from cslam.slam_log import peak_rss_mb, recovery_counts, run_filter, save_png
 
     config = get_profile(args.profile)
     if args.config is not None:
@@ -64,6 +64,7 @@ def main(args: argparse.Namespace) -> int:
         "odom_reversed_steps_repaired": int(log.stats.get("odom_reversed_steps_repaired", 0)),
         "resamples": f.n_resamples,
         "matches_refused": f.n_match_refused,
+        **recovery_counts(f),
         "wall_s": run["wall_s"],
         "cpu_s": run["cpu_s"],
         "ms_per_processed_scan": 1e3 * run["wall_s"] / max(f.n_processed, 1),

@@ -1,0 +1,146 @@
+"""Recovery search for scans the GMapping hill climber could not match.
+
+GMapping's climber starts at the motion-model pose and takes steps of a few
+centimetres and degrees, so when the odometry's yaw is off by more than its
+reach (fr079's fast turns: 10-24 degrees over one second) it follows the
+odometry into a wrong local optimum and the particle's map is built rotated.
+Field practice (the correlative matcher of Olson 2009, Cartographer's real-time
+correlative matcher, the recovery modes of GMapping forks) is a wider,
+exhaustive search when the local one fails. Here:
+
+1. trigger: the best particle's match is poor, i.e. its score per usable beam
+   (each beam scores at most 1, `match_fraction`) is below `min_fraction`;
+   a single bad particle does not trigger, because the filter then still holds
+   a good hypothesis and resampling removes the bad one;
+2. every particle scores a grid of candidate poses around its motion-model pose
+   (yaw +/- yaw_window, x and y +/- xy_window) with the matcher's own score,
+   in its own map;
+3. the climber runs from the `starts` best candidates of each particle;
+4. the search is taken only if the best particle's score per usable beam rose
+   by at least `min_gain` (a smaller gain is another local optimum of an
+   ambiguous scan, as on aces' few poorly matched scans, not a recovery); then
+   each particle whose searched pose scores higher than its first climb takes
+   it. A search never makes a match worse.
+
+Scans that do not trigger are untouched (the filter's path is bit-identical to
+running without recovery), and the search draws no random numbers.
+
+Cost (measured on aces/fr079, 30 particles, 1275 candidates per particle): 0.5-0.8 s
+CPU per searched scan; aces searches 3-4 of its 440 processed scans, fr079 2 of 582.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cslam.config import MatcherConfig, RecoveryConfig
+
+# Per-particle arrays of a MatchResult that a recovered match replaces.
+_RESULT_FIELDS = ("poses", "score", "log_lik", "mean", "cov", "n_evals", "n_scored")
+_CHUNK = 512  # candidate poses scored per matcher call
+
+
+def candidate_offsets(config: RecoveryConfig) -> np.ndarray:
+    """Offsets (K, 3) (dx, dy in the map frame, dyaw) of the candidate grid, (0, 0, 0) included.
+
+    Args:
+        config: windows and steps.
+    Returns:
+        float64 (K, 3), K = (2 * n_yaw + 1) * (2 * n_xy + 1) ** 2 with
+        n_yaw = floor(window / step) per axis.
+    """
+    n_yaw = int(config.yaw_window_rad / config.yaw_step_rad)
+    n_xy = int(config.xy_window_m / config.xy_step_m)
+    yaw = np.arange(-n_yaw, n_yaw + 1) * config.yaw_step_rad
+    xy = np.arange(-n_xy, n_xy + 1) * config.xy_step_m
+    gx, gy, gth = np.meshgrid(xy, xy, yaw, indexing="ij")
+    return np.column_stack([gx.ravel(), gy.ravel(), gth.ravel()])
+
+
+def usable_beams(ranges_m: np.ndarray, matcher: MatcherConfig) -> int:
+    """How many beams the matcher scores: returns within the usable range, every (lskip + 1)-th."""
+    n = int(np.count_nonzero(np.asarray(ranges_m) < matcher.max_urange_m))
+    return -(-n // (matcher.lskip + 1))
+
+
+def match_fraction(score: np.ndarray, n_beams: int) -> np.ndarray:
+    """Score per usable beam, in [0, 1]; 0 for a scan with no usable beam."""
+    return np.asarray(score, dtype=np.float64) / n_beams if n_beams > 0 else np.zeros(np.shape(score))
+
+
+class RecoverySearch:
+    """The wide search, run on the matcher's results of one scan.
+
+    Args:
+        config: trigger level and candidate grid.
+        matcher: the filter's ScanMatcher (its `likelihood` scores candidates,
+            its `match` climbs from them).
+    """
+
+    def __init__(self, config: RecoveryConfig, matcher) -> None:
+        self.config = config
+        self.matcher = matcher
+        self.offsets = candidate_offsets(config)
+        self.n_triggers = 0  # scans searched
+        self.n_recovered = 0  # scans where the search was taken
+        self.n_improved = 0  # particle results replaced
+
+    @property
+    def enabled(self) -> bool:
+        return self.config.min_fraction > 0.0
+
+    def triggered(self, score: np.ndarray, n_beams: int) -> bool:
+        """True when the best particle's score per usable beam is below the trigger level."""
+        if not self.enabled or n_beams == 0:
+            return False
+        return float(match_fraction(score, n_beams).max()) < self.config.min_fraction
+
+    def search(self, grids, start_poses: np.ndarray, res, ranges, cosb, sinb, laser_offset,
+               n_beams: int) -> np.ndarray:
+        """Search every particle; update `res` in place where the search finds a better match.
+
+        Args:
+            grids: the TiledGrids of all particles.
+            start_poses: (N, 3) motion-model poses the first climb started from.
+            res: that climb's MatchResult (poses, score, log_lik, mean, cov, n_evals).
+            ranges, cosb, sinb: the scan's returns, as given to the matcher.
+            laser_offset: laser pose in the robot frame.
+            n_beams: usable beams of the scan (`usable_beams`), for the gain test.
+        Returns:
+            (N,) bool, True where the particle's result was replaced.
+        """
+        self.n_triggers += 1
+        n = start_poses.shape[0]
+        k = self.offsets.shape[0]
+        n_starts = min(self.config.starts, k)
+        found = []
+        found_score = np.empty(n)
+        for p in range(n):
+            cand = start_poses[p][None, :] + self.offsets
+            score = np.empty(k)
+            # In chunks: the matcher's view copies one map table per candidate.
+            for a in range(0, k, _CHUNK):
+                b = min(a + _CHUNK, k)
+                score[a:b], _ = self.matcher.likelihood(grids.subset(np.full(b - a, p)), cand[a:b], ranges, cosb,
+                                                        sinb, laser_offset)
+            # Stable sort so ties resolve by candidate order: deterministic across runs.
+            best = np.argsort(-score, kind="stable")[:n_starts]
+            climbed = self.matcher.match(grids.subset(np.full(n_starts, p)), cand[best], ranges, cosb, sinb,
+                                         laser_offset)
+            j = int(np.argmax(climbed.score))
+            found.append((climbed, j))
+            found_score[p] = climbed.score[j]
+        improved = np.zeros(n, dtype=bool)
+        # The filter has recovered only if its best hypothesis got clearly better; a
+        # small gain is another local optimum of an ambiguous scan (aces' corridors).
+        if found_score.max() - res.score.max() < self.config.min_gain * n_beams:
+            return improved
+        self.n_recovered += 1
+        for p in np.nonzero(found_score > res.score)[0]:
+            climbed, j = found[p]
+            for name in _RESULT_FIELDS:
+                if hasattr(res, name):
+                    getattr(res, name)[p] = getattr(climbed, name)[j]
+            improved[p] = True
+        self.n_improved += int(improved.sum())
+        return improved
