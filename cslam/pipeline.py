@@ -23,7 +23,7 @@ and never reach SLAM.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -59,7 +59,12 @@ class PipelineConfig:
 
 @dataclass
 class MergeRecord:
-    """One map exchange: when, and what the merger made of it."""
+    """One map exchange: when, and what the merger made of it.
+
+    Only the latest record keeps the merged map (`result.merged`); once the next
+    exchange is recorded it becomes None, while transforms and pair results stay,
+    so a long run keeps one whole map, not one per exchange.
+    """
 
     t: float
     result: object  # cslam.merge.api.MergeResult
@@ -219,8 +224,15 @@ class CslamPipeline:
         )
         n_acc = sum(1 for tr in result.transforms if tr.accepted) - 1  # the reference is trivially "accepted"
         rec = MergeRecord(t=float(t), result=result, n_accepted=max(n_acc, 0))
+        if self.merges:
+            prev = self.merges[-1]
+            self.merges[-1] = replace(prev, result=replace(prev.result, merged=None))
         self.merges.append(rec)
         return rec
+
+    def memory_parts(self) -> dict[str, dict]:
+        """{agent: what its SLAM worker held at the latest snapshot} (see `Snapshot.memory`)."""
+        return {a: dict(s.memory) for a, s in self._last.items() if s.memory}
 
     def finish(self, t: float) -> PipelineResult:
         """Finish every robot, do a last merge, and return everything."""

@@ -133,6 +133,9 @@ class RunData:
     collisions: dict[str, int]
     frames: list = field(default_factory=list)  # (t, {agent: OccupancyMap}, merged or None)
     rss_mb: list = field(default_factory=list)  # (t, MB of this process + SLAM workers) at each exchange
+    anon_rss_mb: list = field(default_factory=list)  # (t, anonymous MB of the same processes)
+    # At each exchange: (t, MB of this process, anonymous MB of it, {agent: the worker's memory parts}).
+    memory: list = field(default_factory=list)
 
 
 def _link_config(link: dict | None):
@@ -222,16 +225,21 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
         a: PurePursuit(_laps(np.asarray(env.routes[a]), cfg.laps), v_max=desc.v_max_mps, w_max=desc.w_max_radps)
         for a in agents
     }
-    from cslam.memory import total_rss_mb
+    from cslam.memory import RowBuffer, anon_rss_mb, rss_mb, total_rss_mb
 
     def sample_rss(t_now: float) -> None:
         pids = [w.process.pid for w in pipeline.slam.values() if hasattr(w, "process")]
         rss.append((float(t_now), total_rss_mb(pids)))
+        anon.append((float(t_now), total_rss_mb(pids, anon_rss_mb)))
+        memory.append((float(t_now), rss_mb(), anon_rss_mb(), pipeline.memory_parts()))
 
     rss: list = []
+    anon: list = []
+    memory: list = []
     sample_rss(0.0)
-    truth_t: dict[str, list] = {a: [] for a in agents}
-    truth_p: dict[str, list] = {a: [] for a in agents}
+    # One true pose per reading for the whole run: compact rows, not lists of arrays.
+    truth_t = {a: RowBuffer() for a in agents}
+    truth_p = {a: RowBuffer(3) for a in agents}
     start = {a: np.asarray(infos[a]["pose"], dtype=np.float64) for a in agents}
     collisions = {a: 0 for a in agents}
     frames: list = []
@@ -259,7 +267,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
             for a in obs:
                 t = float(infos[a]["t"])
                 truth_t[a].append(t)
-                truth_p[a].append(np.asarray(infos[a]["pose"], dtype=np.float64))
+                truth_p[a].append(infos[a]["pose"])
                 collisions[a] += int(bool(infos[a].get("collision", False)))
             positions = {a: infos[a]["pose"][:2] for a in obs}  # for the radio's range only
             rec = pipeline.step(obs, t, positions)
@@ -286,11 +294,61 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
         env.close()
     return RunData(
         config=cfg, agents=agents, result=result,
-        truth_t={a: np.array(v) for a, v in truth_t.items()},
-        truth_poses={a: np.array(v).reshape(-1, 3) for a, v in truth_p.items()},
+        truth_t={a: v.array() for a, v in truth_t.items()},
+        truth_poses={a: v.array() for a, v in truth_p.items()},
         start_pose_world=start, world_spec=env.world_spec, sim_time_s=t,
         wall_s=time.perf_counter() - wall0, steps=steps, collisions=collisions, frames=frames, rss_mb=rss,
+        anon_rss_mb=anon, memory=memory,
     )
+
+
+def rss_growth(rss: list, prefix: str = "rss") -> dict:
+    """How resident memory moved after start-up.
+
+    The first sample (t = 0) is taken before the worker processes have imported
+    anything, so flatness is judged from the first exchange on: the least-squares
+    slope of the later samples, in MB per simulated hour.
+
+    Args:
+        rss: [(t, MB), ...] as sampled at start and at every exchange.
+        prefix: of the keys ("rss", or "anon_rss" for the anonymous part).
+    Returns:
+        `{prefix}_mb_first_exchange` and `{prefix}_growth_mb_per_h` (NaN with
+        fewer than two exchanges).
+    """
+    later = [(t, r) for t, r in rss[1:] if r == r]
+    first = later[0][1] if later else float("nan")
+    slope = float("nan")
+    if len(later) >= 2 and later[-1][0] > later[0][0]:
+        t, r = np.array(later).T
+        slope = float(np.polyfit(t / 3600.0, r, 1)[0])
+    return {f"{prefix}_mb_first_exchange": first, f"{prefix}_growth_mb_per_h": slope}
+
+
+def memory_series(samples: list) -> dict:
+    """The memory samples of a run as JSON-ready series, one value per exchange.
+
+    Args:
+        samples: [(t, MB of this process, anonymous MB of it, {agent: Snapshot.memory}), ...].
+    Returns:
+        {"t_s", "rss_mb_main", "anon_rss_mb_main": [...], agent: {part: [...]}}: every part of
+        `Rbpf.memory_parts` and the worker's, bytes turned into MB (`*_mb`); a
+        value is None where that robot had no snapshot yet (or had finished).
+    """
+    out: dict = {"t_s": [round(s[0], 1) for s in samples], "rss_mb_main": [round(s[1], 1) for s in samples],
+                 "anon_rss_mb_main": [round(s[2], 1) for s in samples]}
+    agents = sorted({a for s in samples for a in s[3]})
+    for a in agents:
+        keys = sorted({k for s in samples for k in s[3].get(a, {})})
+        series: dict = {}
+        for k in keys:
+            vals = [s[3].get(a, {}).get(k) for s in samples]
+            if k.endswith("_bytes"):
+                series[k[: -len("_bytes")] + "_mb"] = [None if v is None else round(v * 1e-6, 3) for v in vals]
+            else:
+                series[k] = [round(v, 1) if isinstance(v, float) else v for v in vals]
+        out[a] = series
+    return out
 
 
 def _laps(route: np.ndarray, laps: int) -> np.ndarray:
@@ -392,6 +450,10 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
         "rss_mb_end": data.rss_mb[-1][1] if data.rss_mb else float("nan"),
         "rss_mb_max": max(r for _, r in data.rss_mb) if data.rss_mb else float("nan"),
         "rss_mb_samples": [[round(t, 1), round(r, 1)] for t, r in data.rss_mb],
+        **rss_growth(data.rss_mb),
+        "anon_rss_mb_samples": [[round(t, 1), round(r, 1)] for t, r in data.anon_rss_mb],
+        **rss_growth(data.anon_rss_mb, "anon_rss"),
+        "memory_samples": memory_series(data.memory),
         "faults": data.config.faults or {},
     }
     return {"run": run, "robots": robots, "merged": merged}

@@ -16,11 +16,12 @@ import multiprocessing as mp
 import queue
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from cslam.maps import OccupancyMap
+from cslam.memory import RowBuffer, anon_rss_mb, rss_mb
 from cslam.scan import ScanSpec
 
 
@@ -37,6 +38,10 @@ class Snapshot:
     n_read: int
     n_processed: int
     pose_std_m: float
+    # What the worker holds, part by part (`Rbpf.memory_parts` plus `worker_rows_bytes`,
+    # the worker's own per-reading rows, and `rss_mb` / `anon_rss_mb`, its process's
+    # resident memory and the anonymous part of it).
+    memory: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -60,9 +65,11 @@ class LocalSlamWorker:
     def __init__(self, spec: ScanSpec, config, seed: int) -> None:
         self._spec, self._config, self._seed = spec, config, seed
         self._rbpf = None  # made at the first reading, so the map frame is the odometry frame
-        self._t: list[float] = []
-        self._odom: list[np.ndarray] = []
-        self._processed: list[int] = []
+        # One row per reading for the whole run (the TUM output needs a pose for
+        # each): compact float64 rows, not lists of small arrays.
+        self._t = RowBuffer()
+        self._odom = RowBuffer(3)
+        self._processed = RowBuffer(dtype=np.int64)
         self._cpu_s = 0.0
 
     def submit(self, odom: np.ndarray, ranges_m: np.ndarray, t: float) -> None:
@@ -77,23 +84,32 @@ class LocalSlamWorker:
         if processed:
             self._processed.append(len(self._t))
         self._t.append(float(t))
-        self._odom.append(np.asarray(odom, dtype=np.float64))
+        self._odom.append(odom)
 
     def _pose_std(self) -> float:
         cov = np.asarray(self._rbpf.uncertainty)
         return float(np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))
 
+    def memory_parts(self) -> dict:
+        """The filter's `memory_parts`, the worker's rows and this process's RSS and anonymous RSS (MB)."""
+        parts = dict(self._rbpf.memory_parts()) if self._rbpf is not None else {}
+        parts["worker_rows_bytes"] = self._t.nbytes + self._odom.nbytes + self._processed.nbytes
+        parts["rss_mb"] = rss_mb()
+        parts["anon_rss_mb"] = anon_rss_mb()
+        return parts
+
     def snapshot(self) -> Snapshot:
         return Snapshot(
-            self._rbpf.best_map(), np.asarray(self._rbpf.pose()), len(self._t), len(self._processed), self._pose_std()
+            self._rbpf.best_map(), np.asarray(self._rbpf.pose()), len(self._t), len(self._processed), self._pose_std(),
+            self.memory_parts(),
         )
 
     def result(self) -> SlamResult:
         from cslam.trajectory import poses_at_readings
 
-        odom = np.array(self._odom).reshape(-1, 3)
-        t = np.array(self._t)
-        idx = np.array(self._processed, dtype=np.int64)
+        odom = self._odom.array()
+        t = self._t.array()
+        idx = self._processed.array()
         if self._rbpf is None or not len(idx):
             raise RuntimeError("SLAM worker finished before any reading was processed")
         # The best particle's own path (its ancestry), not the online estimates.
