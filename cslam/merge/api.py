@@ -54,6 +54,7 @@ _RIVAL_RANK_RATIO = 0.7
 _RIVAL_PASSING_RANK_RATIO = 0.5  # for a rival that passes every threshold itself
 _RIVAL_SEARCHED = 3  # the search's best hypotheses unlike the winner, refined as rivals
 _RIVAL_POINTS = 1000
+_RIVAL_MIN_WALL_CELLS = 150  # the wall count winners had to reach before `verify.MIN_WALL_INFORMATION_M`
 # a rival whose disagreement rate is higher than the winner's at this level
 # (exact conditional binomial test) is told apart by the maps: not a symmetry
 _RIVAL_SIGNIFICANCE = 1e-3
@@ -71,6 +72,8 @@ class PairResult:
     overlap_cells: int = 0
     method: str = "ours"
     wall_agree_cells: int = 0
+    # metres of agreeing wall behind the worst-constrained direction (`verify.Verification`)
+    wall_information_m: float = 0.0
 
     @property
     def dx(self) -> float:
@@ -159,7 +162,7 @@ def merge_pair(
         v = verifier.check(est.transform)
         ok = est.confidence >= mexplore.CONFIDENCE_THRESHOLD
         reason = "accepted" if ok else f"{NO_OVERLAP}: confidence {est.confidence:.2f} < {mexplore.CONFIDENCE_THRESHOLD}"
-        return PairResult(est.transform, est.confidence, v.acceptance_index, ok, reason, v.overlap_cells, method, v.wall_agree_cells)
+        return PairResult(est.transform, est.confidence, v.acceptance_index, ok, reason, v.overlap_cells, method, v.wall_agree_cells, v.wall_information_m)
 
     hyps = [t for t, _ in search.search_hypotheses(grid_a, grid_b)]
     for kind in feature_kinds:
@@ -230,12 +233,13 @@ def _judge(
     conf = _confidence(best_v)
 
     def reject(reason: str) -> PairResult:
-        return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
+        return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
 
     if not best_v.passes():
         return reject(
             f"{NO_OVERLAP}: best hypothesis has acceptance index {best_v.acceptance_index:.2f}, "
-            f"{best_v.overlap_cells} overlapping cells, {best_v.wall_agree_cells} agreeing wall cells"
+            f"{best_v.overlap_cells} overlapping cells, {best_v.wall_agree_cells} agreeing wall cells, "
+            f"{best_v.wall_information_m:.2f} m of wall on its weakest direction"
         )
     runner_up = 0.0
     contenders: list[tuple[verify.Verification, np.ndarray]] = []
@@ -267,7 +271,7 @@ def _judge(
             f"{NO_OVERLAP}: ambiguous, repetitive structure: a slid or turned alignment scores "
             f"{rival_v.rank / best_v.rank:.2f} of the best (acceptance index {rival_v.acceptance_index:.3f})"
         )
-    return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells)
+    return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
 
 
 def _promote(
@@ -349,9 +353,17 @@ def _too_close(rival: verify.Verification, best: verify.Verification) -> bool:
     the two apart, and the rival is not a symmetry of the map."""
     if verify.clearly_more_disagreement(rival, best, _RIVAL_SIGNIFICANCE):
         return False
-    if rival.passes() and rival.acceptance_index >= best.acceptance_index - _RIVAL_INDEX_MARGIN:
+    if _passes_as_rival(rival) and rival.acceptance_index >= best.acceptance_index - _RIVAL_INDEX_MARGIN:
         return rival.rank >= _RIVAL_PASSING_RANK_RATIO * best.rank
     return rival.acceptance_index >= verify.MIN_ACCEPTANCE - _RIVAL_INDEX_MARGIN and rival.rank >= _RIVAL_RANK_RATIO * best.rank
+
+
+def _passes_as_rival(v: verify.Verification) -> bool:
+    """Whether a rival counts as an acceptable merge of its own: by the wall
+    information test or by the plain wall count that test replaced for winners.
+    A corridor slide is poorly constrained along the corridor, and exactly
+    that makes it evidence of the symmetry, not a reason to discount it."""
+    return v.passes() or v.passes(min_wall_agree_cells=_RIVAL_MIN_WALL_CELLS, min_wall_information_m=0.0)
 
 
 def _feature_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, kind: str, rng: np.random.Generator) -> list[np.ndarray]:

@@ -650,6 +650,7 @@ def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "m
                     "acceptance_index": res.acceptance_index,
                     "overlap_cells": res.overlap_cells,
                     "wall_agree_cells": res.wall_agree_cells,
+                    "wall_information_m": res.wall_information_m,
                     "reason": res.reason,
                     "ms": ms,
                     "cpu_ms": cpu_ms,

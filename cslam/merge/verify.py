@@ -17,12 +17,21 @@ import numpy as np
 from scipy.special import betainc
 
 from cslam.maps import OccupancyMap
-from cslam.merge import render
+from cslam.merge import constraint, render
 
-# Accepted only above all three: a merge that is wrong is worse than none.
+# Accepted only above all of these: a merge that is wrong is worse than none.
 MIN_ACCEPTANCE = 0.98
 MIN_OVERLAP_CELLS = 1500
-MIN_WALL_AGREE_CELLS = 150
+# How well the agreeing walls pin the transform down (`constraint`): metres of
+# wall behind the worst-constrained direction. Fixed from geometry, not from
+# the benchmark's answers: an L-corner of two 2 m walls (80 cells at 5 cm)
+# holds 0.745 m and must pass; one straight wall or corridor holds ~0 (it
+# leaves the slide along it free) and must not. It replaces a plain count of
+# agreeing wall cells (150), which refused small well-shaped overlaps and let
+# long corridors through.
+MIN_WALL_INFORMATION_M = 0.7
+# kept as an optional extra floor (default off): a count, not geometry
+MIN_WALL_AGREE_CELLS = 0
 
 _A_UNKNOWN, _A_FREE, _A_FREE_NEAR, _A_OCC = 0, 1, 2, 3
 
@@ -70,17 +79,24 @@ class Verification:
     overlap_cells: int
     overlap_fraction: float  # overlap / known cells of the smaller map
     wall_agree_cells: int
+    # smallest eigenvalue of the agreeing walls' information matrix (`constraint`)
+    # times the cell size: metres of wall behind the worst-constrained direction;
+    # NaN on a strided check (which therefore never passes)
+    wall_information_m: float = float("nan")
 
     def passes(
         self,
         min_acceptance: float = MIN_ACCEPTANCE,
         min_overlap_cells: int = MIN_OVERLAP_CELLS,
         min_wall_agree_cells: int = MIN_WALL_AGREE_CELLS,
+        min_wall_information_m: float = MIN_WALL_INFORMATION_M,
     ) -> bool:
-        return (
+        """Whether this alignment is an acceptable merge on its own (before rivals)."""
+        return bool(
             self.acceptance_index >= min_acceptance
             and self.overlap_cells >= min_overlap_cells
             and self.wall_agree_cells >= min_wall_agree_cells
+            and self.wall_information_m >= min_wall_information_m
         )
 
     @property
@@ -140,6 +156,23 @@ class Verifier:
         cls[occ_b[iy, ix]] = 3  # 3 occupied
         self._cls_b = cls
         self._known_min = max(1, min(int(np.count_nonzero(occ_a | free_a)), int(iy.size)))
+        wall_rows = cls == 3
+        self._wall_pts_b = np.ascontiguousarray(self._pts_b[wall_rows])
+        self._occ_b = occ_b
+        self._wall_tens_cache: np.ndarray | None = None
+
+    @property
+    def _wall_tens_b(self) -> np.ndarray:
+        """B's wall tensors, made on first use (the m-explore path never needs them)."""
+        if self._wall_tens_cache is None:
+            # np.nonzero(occ_b) lists B's walls in the order of the rows kept above
+            self._wall_tens_cache = constraint.wall_tensors(self._occ_b)
+        return self._wall_tens_cache
+
+    def information(self, t: np.ndarray) -> tuple[np.ndarray, int]:
+        """The 3x3 information matrix of `t` from B's walls agreeing with A's
+        (`constraint.information`), and how many wall cells agree."""
+        return constraint.information(self._wall_pts_b, self._wall_tens_b, self._code_a, self._grid_a.origin_xy, self._grid_a.resolution_m, t)
 
     def check(self, t: np.ndarray, stride: int = 1) -> Verification:
         """Score transform `t` (B frame -> A frame).
@@ -159,6 +192,7 @@ class Verifier:
         if stride != 1:
             agree, disagree, overlap, wall_agree = (k * stride for k in (agree, disagree, overlap, wall_agree))
         total = agree + disagree
+        info_m = constraint.weakest(self.information(t)[0]) * self._grid_a.resolution_m if stride == 1 else float("nan")
         return Verification(
             acceptance_index=agree / total if total else 0.0,
             agree_cells=agree,
@@ -166,4 +200,5 @@ class Verifier:
             overlap_cells=overlap,
             overlap_fraction=overlap / self._known_min,
             wall_agree_cells=wall_agree,
+            wall_information_m=info_m,
         )
