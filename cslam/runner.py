@@ -209,7 +209,8 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
     spec = scan_spec_for(env)
     ann = cfg.ann if cfg.ann not in ("", None) else "none"
     ann = default_model_for_sensor(ann, env.sensor_profile.name)
-    models = load_sensor_model(ann, angles_rad=spec.angles_rad)
+    # a model trained for another sensor profile would correct the wrong error curve
+    models = load_sensor_model(ann, profile=env.sensor_profile.name, angles_rad=spec.angles_rad)
     if hasattr(models, "models"):  # one model per robot
         if len(models.models) != len(agents):
             raise InputError(f"--ann-model: {len(models.models)} models given for {len(agents)} robots")

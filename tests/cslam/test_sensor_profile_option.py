@@ -42,3 +42,12 @@ def test_run_command_takes_a_sensor_option():
     run_cmd.add_arguments(p)
     assert p.parse_args(["--sensor", "lds01_worst"]).sensor == "lds01_worst"
     assert p.parse_args([]).sensor is None
+
+
+def test_run_refuses_a_model_trained_for_another_sensor_profile():
+    from cslam.runner import RunConfig, simulate
+
+    cfg = RunConfig(world="lab", robots=1, steps=2, kinematic=True, ann=str(DEFAULT_MODEL_DIR),
+                    env_cfg={"sensor": "lds01_worst"})
+    with pytest.raises(InputError, match="field 'profile' is 'lds01'"):
+        simulate(cfg, progress=False)
