@@ -52,6 +52,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sim.errors import SimInputError
+from sim.trail import Trail
 
 #: Odometry errors of the default robot: about 9 degrees of heading std after a
 #: 10 m straight run on a Burger (see the formulas in sim/odometry.py), the drift
@@ -320,7 +321,9 @@ class CslamParallelEnv(ParallelEnv):
         self._steps = 0
         self.faults.reset_events()
         self._last_ranges = [np.zeros(self.sensor_profile.n_beams, np.float32) for _ in self._robots]
-        self._trails: list[list[np.ndarray]] = [[r.true_pose()[:2].copy()] for r in self._robots]
+        self._trails = [Trail(20000) for _ in self._robots]
+        for trail, r in zip(self._trails, self._robots):
+            trail.append(r.true_pose())
 
     def _slip_filter(self, agent: str):
         """The encoder filter of one robot: wheel slip at the current substep's time."""
@@ -475,9 +478,7 @@ class CslamParallelEnv(ParallelEnv):
             infos[agent] = info
             self._last_ranges[i] = ranges
             if moving:
-                self._trails[i].append(pose[:2].copy())  # a copy: callers may edit infos
-                if len(self._trails[i]) > 20000:
-                    del self._trails[i][: len(self._trails[i]) - 20000]
+                self._trails[i].append(pose)
         return obs, infos
 
     # ----------------------------------------------------------- rendering
@@ -496,7 +497,7 @@ class CslamParallelEnv(ParallelEnv):
         return render_topdown(
             self.world_spec, robot_poses=poses, robot_radius_m=float(self.robot_desc.footprint_radius_m),
             beam_hits=hits, routes=[self.routes[a] for a in self.possible_agents],
-            trails=[np.asarray(t) for t in self._trails], px_per_m=float(self.cfg["render_px_per_m"]))
+            trails=[t.points() for t in self._trails], px_per_m=float(self.cfg["render_px_per_m"]))
 
     def close(self) -> None:
         if self._client is not None and p.isConnected(physicsClientId=self._client):
