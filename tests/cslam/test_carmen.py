@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -11,10 +10,10 @@ import pytest
 from cslam.errors import InputError
 from cslam.io.carmen import read_carmen
 from cslam.io.logs import read_log
+from tests.cslam.datasets import DATASETS
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 SLICE = DATA / "aces_head300.clf"
-DATASETS = Path(os.environ.get("CSLAM_DATASETS", Path(__file__).resolve().parents[3] / "shared" / "datasets"))
 needs_datasets = pytest.mark.skipif(not DATASETS.is_dir(), reason=f"real logs not present at {DATASETS}")
 
 

@@ -12,6 +12,7 @@ from cslam.errors import InputError
 from cslam.rbpf import Rbpf
 from cslam.scan import ScanSpec
 from cslam.slam_log import per_reading_poses
+from tests.cslam.datasets import whole_log_relation_error
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 ROOM = (8.0, 6.0)
@@ -148,16 +149,7 @@ def test_real_carmen_slice_through_slam_log_command(tmp_path):
 
 @pytest.mark.slow
 def test_whole_aces_relation_error_target():
-    clf = Path("/work/shared/datasets/aces/aces.clf")
-    if not clf.exists():
-        pytest.skip(f"{clf} not present")
-    from cslam.io.logs import read_log
-    from cslam.relations import load_relations, relation_error
-    from cslam.slam_log import run_filter
-
-    log = read_log(clf)
-    run = run_filter(log.readings, log.spec, get_profile("sick"), seed=0, progress=False)
-    err = relation_error(run["t"], run["poses"], load_relations(clf.with_suffix(".relations")))
+    err, _ = whole_log_relation_error("aces")
     assert err["trans_err_mean_m"] <= 0.06, err
 
 

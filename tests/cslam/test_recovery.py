@@ -16,6 +16,7 @@ from cslam.rbpf import Rbpf
 from cslam.recovery import RecoverySearch, candidate_offsets, match_fraction, usable_beams
 from cslam.scan import ScanSpec
 from cslam.slam_log import recovery_counts
+from tests.cslam.datasets import whole_log_relation_error
 
 TRUE = np.array([3.1, 2.4, 0.3])
 SICK = ScanSpec.uniform(180, -np.pi / 2, np.deg2rad(1.0), 0.0, 50.0)
@@ -171,18 +172,7 @@ def test_sick_profile_has_it_on_and_config_is_validated():
 
 @pytest.mark.slow
 def test_whole_fr079_relation_error_target():
-    from pathlib import Path
-
-    from cslam.io.logs import read_log
-    from cslam.relations import load_relations, relation_error
-    from cslam.slam_log import run_filter
-
-    clf = Path("/work/shared/datasets/fr079/fr079.clf")
-    if not clf.exists():
-        pytest.skip(f"{clf} not present")
-    log = read_log(clf)
-    run = run_filter(log.readings, log.spec, get_profile("sick"), seed=0, progress=False)
-    err = relation_error(run["t"], run["poses"], load_relations(clf.with_suffix(".relations")))
+    err, run = whole_log_relation_error("fr079")
     # Measured: 0.0594 m with 2 searches taken (readings 818 and 4655); 0.347 m without.
     assert recovery_counts(run["rbpf"])["recovery_taken"] >= 1
     assert err["trans_err_mean_m"] <= 0.06, err
