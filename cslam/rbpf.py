@@ -370,10 +370,13 @@ class Rbpf:
         _, t, poses = self.trajectory_of(self.best_particle)
         return t, poses
 
+    def _tree_bytes(self) -> int:
+        """Bytes allocated for the trajectory tree's node arrays (capacity, not only live nodes)."""
+        return int(self._node_parent.nbytes + self._node_pose.nbytes + self._node_reading.nbytes)
+
     def memory_bytes(self) -> int:
         """Bytes held by maps (tiles in use, tables) and the trajectory tree."""
-        tree = self._node_parent.nbytes + self._node_pose.nbytes + self._node_reading.nbytes
-        return self.grids.memory_bytes() + tree
+        return self.grids.memory_bytes() + self._tree_bytes()
 
     def memory_parts(self) -> dict[str, int]:
         """What the filter holds, part by part (to tell a leak from legitimate growth).
@@ -390,15 +393,16 @@ class Rbpf:
         tile_b = int(g.pool[0].nbytes + g.bits[0].nbytes)
         cap = int(self._node_parent.size)
         per_reading = self._reading_t.nbytes + self._scan_odom.nbytes
+        in_use = int(g.unique_tiles())
         return {
-            "tiles_in_use": int(g.unique_tiles()),
+            "tiles_in_use": in_use,
             "pool_tiles": int(g.pool.shape[0]),
-            "tiles_in_use_bytes": int(g.unique_tiles()) * tile_b,
+            "tiles_in_use_bytes": in_use * tile_b,
             "pool_bytes": int(g.pool.nbytes + g.bits.nbytes),
             "map_tables_bytes": int(g.tables.nbytes),
             "tree_nodes": int(self._n_nodes),
             "tree_capacity_nodes": cap,
-            "tree_bytes": int(self._node_parent.nbytes + self._node_pose.nbytes + self._node_reading.nbytes),
+            "tree_bytes": self._tree_bytes(),
             "per_reading_bytes": int(per_reading),
             "readings": int(self.n_readings),
             "processed": int(self.n_processed),
