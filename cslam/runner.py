@@ -249,9 +249,9 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
 
     bar = None
     if progress:
-        from tqdm import tqdm
+        from cslam.progress import progress_bar
 
-        bar = tqdm(total=max_steps, unit="step", desc="cslam run", dynamic_ncols=True, leave=False, mininterval=0.5)
+        bar = progress_bar(total=max_steps, unit="step", desc="cslam run")
     t = 0.0
     wall0 = time.perf_counter()
     steps = 0

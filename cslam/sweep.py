@@ -343,9 +343,9 @@ def run_sweep(cfg: SweepConfig, out: Path, *, backend: str = "local", workers: i
         todo = todo[:limit]
     bar = None
     if progress:
-        from tqdm import tqdm
+        from cslam.progress import progress_bar
 
-        bar = tqdm(total=len(todo), unit="run", desc=f"sweep {cfg.name}", leave=False)
+        bar = progress_bar(total=len(todo), unit="run", desc=f"sweep {cfg.name}")
     lost: list[dict[str, Any]] = []
     try:
         for row in _execute(todo, cfg.run, backend=backend, workers=workers, address=address,

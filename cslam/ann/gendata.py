@@ -37,9 +37,9 @@ ROUTE_UNIT_OFFSET = 5000
 
 
 def _progress(total: int, desc: str, enabled: bool) -> Any:
-    from tqdm import tqdm
+    from cslam.progress import progress_bar
 
-    return tqdm(total=total, desc=desc, unit="rows", disable=not enabled, leave=False)
+    return progress_bar(total=total, desc=desc, unit="rows", enabled=enabled)
 
 
 def rig_scene(

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
-    from tqdm import tqdm
+    from cslam.progress import progress_bar
 
     from sim.env import parallel_env
     from sim.follower import PurePursuit
@@ -75,8 +75,7 @@ def main(args: argparse.Namespace) -> int:
         max_steps = args.steps if args.steps is not None else 3000
         wall0 = time.perf_counter()
         steps = 0
-        for steps in tqdm(range(1, max_steps + 1), desc="sim-demo", unit="step", file=sys.stderr, leave=False,
-                          mininterval=2.0):
+        for steps in progress_bar(range(1, max_steps + 1), desc="sim-demo", unit="step", mininterval_s=2.0):
             xy = {a: infos[a]["pose"][:2] for a in env.agents}
             actions = {a: np.array(followers[a].action(infos[a]["pose"],
                                                        np.array([xy[b] for b in env.agents if b != a])),

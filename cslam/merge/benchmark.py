@@ -749,9 +749,9 @@ def run_suite(
     """
     progress = None
     if show_progress:
-        from tqdm import tqdm
+        from cslam.progress import progress_bar
 
-        progress = lambda it, desc="merge pairs": tqdm(it, desc=desc, file=sys.stderr)  # noqa: E731
+        progress = lambda it, desc="merge pairs": progress_bar(it, desc=desc)  # noqa: E731
     t0 = time.perf_counter()
     pairs = generate_pairs(n_pairs, seed)
     gen_s = time.perf_counter() - t0
