@@ -10,7 +10,6 @@ with the odometry since.
 from __future__ import annotations
 
 import resource
-import sys
 import time
 from pathlib import Path
 
@@ -51,14 +50,14 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
     Returns:
         dict with the filter (`rbpf`), `t` (N,), `poses` (N, 3) and timing figures.
     """
-    from tqdm import tqdm
+    from cslam.progress import progress_bar
 
     if len(readings) == 0:
         raise ValueError("slam-log: the log holds no laser readings")
     f = Rbpf(spec, config, np.random.default_rng(seed), initial_pose=(0.0, 0.0, 0.0))
     t0 = time.perf_counter()
     c0 = time.process_time()
-    for r in tqdm(readings, desc="slam", unit="scan", disable=not progress, file=sys.stderr, mininterval=1.0):
+    for r in progress_bar(readings, desc="slam", unit="scan", enabled=progress, mininterval_s=1.0):
         f.update(r.odom_pose, r.ranges_m, r.t)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0

@@ -11,7 +11,6 @@ surface that returns.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -136,7 +135,7 @@ def _plot(prof, nominal, shown_units, path: Path) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    from cslam.progress import progress_bar
 
     from sim.noise import SensorUnit, load_profile
 
@@ -152,7 +151,7 @@ def main(args: argparse.Namespace) -> int:
     sample_rng = np.random.default_rng([args.seed, 1])
     bands = [
         _band_figures(prof, nominal, checked, lo, hi, args.samples, sample_rng)
-        for lo, hi in tqdm(BANDS_M, desc="bands", file=sys.stderr)
+        for lo, hi in progress_bar(BANDS_M, desc="bands")
     ]
     png = out / "noise_model.png"
     _plot(prof, nominal, shown, png)

@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
-    from tqdm import tqdm
+    from cslam.progress import progress_bar
 
     from cslam.ann.dataset import load_datasets, split_by_unit_and_world
     from cslam.ann.evaluate import band_metrics
@@ -79,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
     kw = {"max_rows": args.max_rows} if args.algo == "lm" else {"max_rows_per_epoch": args.max_rows}
     if args.max_epochs is not None:
         kw["max_epochs"] = args.max_epochs
-    bar = tqdm(desc=f"train-ann {args.algo}", unit="epoch", disable=args.no_progress, leave=False)
+    bar = progress_bar(desc=f"train-ann {args.algo}", unit="epoch", enabled=not args.no_progress)
 
     def progress(epoch, tr, va):
         bar.update(1)
