@@ -9,8 +9,8 @@ tens of MB between identical runs, while a leak shows in the anonymous part.
 Where /proc is absent the figures are NaN, never invented.
 
 `RowBuffer` keeps what legitimately grows with the readings (a time, a pose per
-reading) as float64 rows in one array, 8 bytes a number, instead of a list of
-small arrays (about 150 bytes of Python objects per row).
+reading) as float64 rows in fixed-size blocks, 8 bytes a number, instead of a
+list of small arrays (about 150 bytes of Python objects per row).
 """
 
 from __future__ import annotations
@@ -62,25 +62,30 @@ def total_rss_mb(pids: Iterable[int], measure=rss_mb) -> float:
 
 
 class RowBuffer:
-    """Rows of `width` numbers appended one at a time (amortised O(1)).
+    """Rows of `width` numbers appended one at a time, O(1) each.
 
-    Capacity doubles when full; only the used rows are copied, so the unused
-    tail is not resident until written.
+    Rows go into fixed-size blocks that are never moved or freed while the
+    buffer lives: memory grows by exactly one block every `block_rows` rows.
+    (A doubling array would copy everything at each doubling and leave the
+    freed old copy in the allocator's heap: in the long run each doubling
+    showed as a step of about three times the buffer's growth in RSS.)
 
     Args:
         width: numbers per row (0: a 1-D buffer of scalars).
-        capacity: initial number of rows.
+        block_rows: rows per block.
         dtype: the numbers' type.
 
     Raises:
-        ValueError: a negative width or a capacity below 1.
+        ValueError: a negative width or block_rows below 1.
     """
 
-    def __init__(self, width: int = 0, capacity: int = 1024, dtype=np.float64) -> None:
-        if width < 0 or capacity < 1:
-            raise ValueError(f"RowBuffer: width must be >= 0 and capacity >= 1, got {width}, {capacity}")
+    def __init__(self, width: int = 0, block_rows: int = 4096, dtype=np.float64) -> None:
+        if width < 0 or block_rows < 1:
+            raise ValueError(f"RowBuffer: width must be >= 0 and block_rows >= 1, got {width}, {block_rows}")
         self._shape = (width,) if width else ()
-        self._data = np.empty((capacity, *self._shape), dtype=dtype)
+        self._dtype = np.dtype(dtype)
+        self._block_rows = int(block_rows)
+        self._blocks: list[np.ndarray] = []
         self._n = 0
 
     def __len__(self) -> int:
@@ -88,18 +93,21 @@ class RowBuffer:
 
     def append(self, row) -> None:
         """Append one row (a scalar when width is 0)."""
-        if self._n == self._data.shape[0]:
-            data = np.empty((2 * self._n, *self._shape), dtype=self._data.dtype)
-            data[: self._n] = self._data
-            self._data = data
-        self._data[self._n] = row
+        k, i = divmod(self._n, self._block_rows)
+        if k == len(self._blocks):
+            self._blocks.append(np.empty((self._block_rows, *self._shape), dtype=self._dtype))
+        self._blocks[k][i] = row
         self._n += 1
 
     def array(self) -> np.ndarray:
         """A copy of the rows, (n,) or (n, width)."""
-        return self._data[: self._n].copy()
+        if not self._blocks:
+            return np.empty((0, *self._shape), dtype=self._dtype)
+        k, i = divmod(self._n, self._block_rows)
+        parts = self._blocks[:k] + ([self._blocks[k][:i]] if i else [])
+        return np.concatenate(parts, axis=0) if parts else np.empty((0, *self._shape), dtype=self._dtype)
 
     @property
     def nbytes(self) -> int:
-        """Bytes allocated (capacity, not only the rows in use)."""
-        return int(self._data.nbytes)
+        """Bytes allocated (whole blocks, not only the rows in use)."""
+        return sum(int(b.nbytes) for b in self._blocks)

@@ -173,6 +173,10 @@ class Rbpf:
         """(n_readings, 3) odometry pose used for each reading (lag-corrected)."""
         return self._scan_odom.array()
 
+    def reading_times(self) -> np.ndarray:
+        """(n_readings,) time stamp of each reading, as given to `update`."""
+        return self._reading_t.array()
+
     def _laser_poses(self, poses: np.ndarray) -> np.ndarray:
         return compose(poses, self._laser_offset[None, :])
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cslam.maps import OccupancyMap
-from cslam.memory import RowBuffer, anon_rss_mb, rss_mb
+from cslam.memory import anon_rss_mb, rss_mb
 from cslam.scan import ScanSpec
 
 
@@ -38,9 +38,8 @@ class Snapshot:
     n_read: int
     n_processed: int
     pose_std_m: float
-    # What the worker holds, part by part (`Rbpf.memory_parts` plus `worker_rows_bytes`,
-    # the worker's own per-reading rows, and `rss_mb` / `anon_rss_mb`, its process's
-    # resident memory and the anonymous part of it).
+    # What the worker holds, part by part (`Rbpf.memory_parts` plus `rss_mb` /
+    # `anon_rss_mb`, its process's resident memory and the anonymous part of it).
     memory: dict = field(default_factory=dict)
 
 
@@ -65,11 +64,8 @@ class LocalSlamWorker:
     def __init__(self, spec: ScanSpec, config, seed: int) -> None:
         self._spec, self._config, self._seed = spec, config, seed
         self._rbpf = None  # made at the first reading, so the map frame is the odometry frame
-        # One row per reading for the whole run (the TUM output needs a pose for
-        # each): compact float64 rows, not lists of small arrays.
-        self._t = RowBuffer()
-        self._odom = RowBuffer(3)
-        self._processed = RowBuffer(dtype=np.int64)
+        # The per-reading rows the TUM output needs (time and odometry of every
+        # reading) are the filter's own; the worker keeps no second copy.
         self._cpu_s = 0.0
 
     def submit(self, odom: np.ndarray, ranges_m: np.ndarray, t: float) -> None:
@@ -79,12 +75,8 @@ class LocalSlamWorker:
             self._rbpf = Rbpf(self._spec, self._config, np.random.default_rng(self._seed),
                               initial_pose=np.asarray(odom, dtype=np.float64))
         t0 = time.process_time()
-        processed = self._rbpf.update(np.asarray(odom, dtype=np.float64), ranges_m, float(t))
+        self._rbpf.update(np.asarray(odom, dtype=np.float64), ranges_m, float(t))
         self._cpu_s += time.process_time() - t0
-        if processed:
-            self._processed.append(len(self._t))
-        self._t.append(float(t))
-        self._odom.append(odom)
 
     def _pose_std(self) -> float:
         cov = np.asarray(self._rbpf.uncertainty)
@@ -93,31 +85,30 @@ class LocalSlamWorker:
     def memory_parts(self) -> dict:
         """The filter's `memory_parts`, the worker's rows and this process's RSS and anonymous RSS (MB)."""
         parts = dict(self._rbpf.memory_parts()) if self._rbpf is not None else {}
-        parts["worker_rows_bytes"] = self._t.nbytes + self._odom.nbytes + self._processed.nbytes
         parts["rss_mb"] = rss_mb()
         parts["anon_rss_mb"] = anon_rss_mb()
         return parts
 
     def snapshot(self) -> Snapshot:
-        return Snapshot(
-            self._rbpf.best_map(), np.asarray(self._rbpf.pose()), len(self._t), len(self._processed), self._pose_std(),
-            self.memory_parts(),
-        )
+        f = self._rbpf
+        return Snapshot(f.best_map(), np.asarray(f.pose()), f.n_readings, f.n_processed, self._pose_std(),
+                        self.memory_parts())
 
     def result(self) -> SlamResult:
         from cslam.trajectory import poses_at_readings
 
-        odom = self._odom.array()
-        t = self._t.array()
-        idx = self._processed.array()
-        if self._rbpf is None or not len(idx):
+        f = self._rbpf
+        if f is None or f.n_processed == 0:
             raise RuntimeError("SLAM worker finished before any reading was processed")
-        # The best particle's own path (its ancestry), not the online estimates.
-        readings, _, traj = self._rbpf.trajectory_of(self._rbpf.best_particle)
-        poses = poses_at_readings(odom, readings, traj)
-        return SlamResult(
-            self._rbpf.best_map(), t, poses, odom, idx, len(t), len(idx), self._cpu_s, self._pose_std()
-        )
+        # The odometry the filter used at each scan (as `cslam slam-log` does; the
+        # raw odometry unless the profile sets a laser lag).
+        odom = f.scan_odometry()
+        t = f.reading_times()
+        # The best particle's own path (its ancestry, one node per processed
+        # reading), not the online estimates.
+        idx, _, traj = f.trajectory_of(f.best_particle)
+        poses = poses_at_readings(odom, idx, traj)
+        return SlamResult(f.best_map(), t, poses, odom, idx, len(t), len(idx), self._cpu_s, self._pose_std())
 
     def close(self) -> None:
         pass

@@ -43,8 +43,10 @@ def test_metrics_break_memory_down_per_exchange(run):
         nodes = s["tree_nodes"][1:]
         assert all(0 < v <= c for v, c in zip(nodes, s["tree_capacity_nodes"][1:]))
         assert s["readings"][1:4] == [25, 50, 75]  # 5 s of 0.2 s scans per exchange
-        # The worker's rows: time 8, odometry 24, processed index 8 bytes, 1024 rows allocated.
-        assert s["worker_rows_mb"][-1] == pytest.approx(1024 * (8 + 24 + 8) * 1e-6, abs=1e-3)
+        # The filter's rows (time 8, odometry 24 bytes a reading, one 4096-row block each
+        # so far) are the only per-reading rows: the worker keeps no copy of its own.
+        assert s["per_reading_mb"][-1] == pytest.approx(4096 * (8 + 24) * 1e-6, abs=1e-3)
+        assert "worker_rows_mb" not in s
         # Each worker lives in its own process, whose resident memory is reported apart,
         # with its anonymous part (the rest is file pages: libraries, code).
         assert all(50 < v < 2000 for v in s["rss_mb"][1:])
@@ -67,19 +69,33 @@ def test_rss_growth_is_the_slope_after_start_up():
     assert set(rss_growth([], "anon_rss")) == {"anon_rss_mb_first_exchange", "anon_rss_growth_mb_per_h"}
 
 
-def test_row_buffer_grows_and_copies():
-    rows = RowBuffer(3, capacity=2)
+def test_row_buffer_grows_by_blocks_and_copies():
+    rows = RowBuffer(3, block_rows=2)
     for i in range(5):
         rows.append([i, 2 * i, 3 * i])
     out = rows.array()
-    assert out.shape == (5, 3) and out[4].tolist() == [4.0, 8.0, 12.0]
-    assert rows.nbytes == 8 * 3 * 8  # capacity doubled 2 -> 4 -> 8 rows
+    assert out.shape == (5, 3) and out[:, 0].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert out[4].tolist() == [4.0, 8.0, 12.0]
+    assert rows.nbytes == 3 * 2 * 3 * 8  # three blocks of 2 rows
     out[0, 0] = 99.0
     assert rows.array()[0, 0] == 0.0  # a copy, not a view
-    ints = RowBuffer(dtype=np.int64, capacity=1)
+    ints = RowBuffer(dtype=np.int64, block_rows=1)
     ints.append(7)
     ints.append(9)
     assert ints.array().dtype == np.int64 and ints.array().tolist() == [7, 9]
-    assert len(ints) == 2 and RowBuffer().array().shape == (0,)
-    with pytest.raises(ValueError, match="capacity"):
-        RowBuffer(capacity=0)
+    assert len(ints) == 2 and RowBuffer().array().shape == (0,) and RowBuffer(3).array().shape == (0, 3)
+    with pytest.raises(ValueError, match="block_rows"):
+        RowBuffer(block_rows=0)
+
+
+def test_row_buffer_never_moves_rows_already_written():
+    # Growth adds a block and leaves the earlier ones in place (no copy, nothing freed).
+    rows = RowBuffer(block_rows=4)
+    for i in range(4):
+        rows.append(float(i))
+    first = rows._blocks[0]
+    for i in range(4, 4 * 50):
+        rows.append(float(i))
+    assert rows._blocks[0] is first and len(rows._blocks) == 50
+    assert rows.array().tolist() == [float(i) for i in range(200)]
+    assert rows.nbytes == 200 * 8

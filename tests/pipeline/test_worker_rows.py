@@ -1,0 +1,39 @@
+"""The SLAM worker's result comes from the filter's own per-reading rows."""
+
+import numpy as np
+
+from cslam.bench_rbpf import room_segments, square_route, synthetic_log
+from cslam.config import get_profile
+from cslam.rbpf import Rbpf
+from cslam.scan import ScanSpec
+from cslam.trajectory import poses_at_readings
+from cslam.worker import LocalSlamWorker
+
+
+def test_worker_result_is_the_filters_rows_and_best_path():
+    spec = ScanSpec.lds01()
+    cfg = get_profile("turtlebot3")
+    from dataclasses import replace
+
+    cfg = replace(cfg, filter=replace(cfg.filter, particles=5)).validate()
+    t, _, odom, ranges = synthetic_log(spec, room_segments(6.0, 4.0), square_route(6.0, 4.0),
+                                       np.random.default_rng(3), step_m=0.1, range_std_m=0.01)
+    n = 120
+    worker = LocalSlamWorker(spec, cfg, seed=4)
+    # The same filter, fed by hand, says which readings it processed.
+    ref = Rbpf(spec, cfg, np.random.default_rng(4), initial_pose=odom[0])
+    processed = []
+    for k in range(n):
+        worker.submit(odom[k], ranges[k], t[k])
+        if ref.update(odom[k], ranges[k], t[k]):
+            processed.append(k)
+    snap = worker.snapshot()
+    assert (snap.n_read, snap.n_processed) == (n, len(processed))
+    out = worker.result()
+    assert len(processed) >= 5
+    assert out.processed_idx.tolist() == processed
+    assert np.array_equal(out.t, t[:n]) and np.array_equal(out.odom, odom[:n])
+    assert out.poses.shape == (n, 3) and np.isfinite(out.poses).all()
+    # Processed readings carry the best particle's path; the rest are filled from odometry.
+    readings, _, traj = ref.trajectory_of(ref.best_particle)
+    assert np.array_equal(out.poses, poses_at_readings(odom[:n], readings, traj))
