@@ -174,15 +174,16 @@ class FilterConfig:
 class RecoveryConfig:
     """Recovery search for scans the hill climber could not match (not in GMapping).
 
-    When the best particle's climb ends with a poor match (score per usable beam
-    below `min_fraction`: the whole filter has lost track, e.g. in a fast turn the
-    odometry's yaw is off by more than the climb's reach), every particle scores a
-    grid of candidate poses around its motion-model pose with the matcher's own
-    score (yaw within +/- yaw_window_rad, x and y within +/- xy_window_m), climbs
-    from the `starts` best; the search is taken if the best particle's score per
-    usable beam rose by at least `min_gain`, and then each particle keeps the
-    better of its two results.
-    Scans whose best match clears the threshold are processed exactly as without it.
+    When the lead particle's climb ends with a poor match (the lead: the particle
+    with the largest weight once the scan's likelihood is added, i.e. the one
+    resampling keeps; score per usable beam below `min_fraction`: the filter has
+    lost track, e.g. in a fast turn the odometry's yaw is off by more than the
+    climb's reach), every particle scores a grid of candidate poses around its
+    motion-model pose with the matcher's own score (yaw within +/- yaw_window_rad,
+    x and y within +/- xy_window_m), climbs from the `starts` best; the search is
+    taken if the best score, or the lead's, per usable beam rose by at least
+    `min_gain`, and then each particle keeps the better of its two results.
+    Scans whose lead match clears the threshold are processed exactly as without it.
 
     Attributes:
         min_fraction: trigger level of score / usable beams (each beam scores at
@@ -192,8 +193,8 @@ class RecoveryConfig:
         xy_window_m: half width of the x and y window, m.
         xy_step_m: x and y spacing of the candidates, m.
         starts: number of best candidates the climber starts from.
-        min_gain: least gain of the best particle's score per usable beam for
-            the search to be taken (a small gain is another local optimum of an
+        min_gain: least gain of the best score (or of the lead's) per usable beam
+            for the search to be taken (a small gain is another local optimum of an
             ambiguous scan, not a recovery).
     """
 

@@ -8,8 +8,9 @@ One update per laser reading (Grisetti, Stachniss, Burgard 2007; OpenSLAM GMappi
    each particle's pose is refined by the scan matcher in its own map (improved
    proposal: the optimum, or a sample from the Gaussian fitted around it), a match
    scoring below `min_score` keeps the motion-model pose; the particle's log weight
-   grows by the observation log-likelihood at its pose; when even the best
-   particle's match is poor, a wider search (`cslam.recovery`) runs first;
+   grows by the observation log-likelihood at its pose; when the match of the
+   lead particle (the one that would carry the most weight after this scan) is
+   poor, a wider search (`cslam.recovery`) runs first;
 3. weights are normalised with GMapping's smoothing gain 1 / (ogain * N); when
    N_eff < resample_threshold * N the particles are drawn again (low variance) and
    the weights reset;
@@ -37,7 +38,7 @@ from cslam.grid import returns_of
 from cslam.maps import OccupancyMap
 from cslam.memory import RowBuffer
 from cslam.motion import compose, relative, wrap
-from cslam.recovery import RecoverySearch, usable_beams
+from cslam.recovery import RecoverySearch, lead_particle, usable_beams
 from cslam.resample import low_variance_resample, neff, normalize_log_weights
 from cslam.scan import ScanSpec
 
@@ -185,8 +186,11 @@ class Rbpf:
         off = self.spec.laser_offset
         res = self.matcher.match(self.grids, self.poses, r, cb, sb, off)
         n_beams = usable_beams(r, mc)
-        if self.recovery.triggered(res.score, n_beams):
-            self.recovery.search(self.grids, self.poses, res, r, cb, sb, off, n_beams)
+        # Judge the match of the particle resampling would keep, not of the best
+        # scorer: a lucky low-weight particle matching well is dropped all the same.
+        lead = lead_particle(self.log_weights, res.log_lik)
+        if self.recovery.triggered(res.score, n_beams, lead):
+            self.recovery.search(self.grids, self.poses, res, r, cb, sb, off, n_beams, lead)
         ok = res.score > mc.min_score
         self.n_match_refused += int((~ok).sum())
         new = self.poses.copy()

@@ -8,22 +8,32 @@ Field practice (the correlative matcher of Olson 2009, Cartographer's real-time
 correlative matcher, the recovery modes of GMapping forks) is a wider,
 exhaustive search when the local one fails. Here:
 
-1. trigger: the best particle's match is poor, i.e. its score per usable beam
-   (each beam scores at most 1, `match_fraction`) is below `min_fraction`;
-   a single bad particle does not trigger, because the filter then still holds
-   a good hypothesis and resampling removes the bad one;
+1. trigger: the match of the particle that carries the filter is poor, i.e.
+   its score per usable beam (each beam scores at most 1, `match_fraction`) is
+   below `min_fraction`. That particle is the lead: the one with the largest
+   weight once this scan's likelihood is added (what resampling keeps), which is
+   the best-scoring particle on most scans. A poor match of some other particle
+   does not trigger: the lead is a good hypothesis and resampling removes the
+   bad one. The converse does: a single lucky particle matching well while the
+   lead does not (fr079 seed 3, reading 4655: the lead 0.36, one low-weight
+   particle 0.86) is not a recovered filter, since the lucky particle's weight
+   from the scans before is too small for resampling to keep it;
 2. every particle scores a grid of candidate poses around its motion-model pose
    (yaw +/- yaw_window, x and y +/- xy_window) with the matcher's own score,
    in its own map;
 3. the climber runs from the `starts` best candidates of each particle;
-4. the search is taken only if the best particle's score per usable beam rose
-   by at least `min_gain` (a smaller gain is another local optimum of an
-   ambiguous scan, as on aces' few poorly matched scans, not a recovery); then
+4. the search is taken only if the best score found, or the lead's own score,
+   per usable beam rose by at least `min_gain` over the first climb's (a
+   smaller gain is another local optimum of an ambiguous scan, as on aces' few
+   poorly matched scans, not a recovery); then
    each particle whose searched pose scores higher than its first climb takes
    it. A search never makes a match worse.
 
 Scans that do not trigger are untouched (the filter's path is bit-identical to
-running without recovery), and the search draws no random numbers.
+running without recovery), and the search draws no random numbers. On a given
+scan the lead rule triggers whenever the best-scorer rule did (the lead scores
+at most the best) and takes whenever it did (its gain test adds the lead's
+gain to the old one).
 
 Cost (measured on aces/fr079, 30 particles, 1275 candidates per particle): 0.5-0.8 s
 CPU per searched scan; aces searches 3-4 of its 440 processed scans, fr079 2 of 582.
@@ -63,6 +73,18 @@ def usable_beams(ranges_m: np.ndarray, matcher: MatcherConfig) -> int:
     return -(-n // (matcher.lskip + 1))
 
 
+def lead_particle(log_weights: np.ndarray, scan_log_lik: np.ndarray) -> int:
+    """The particle that will carry the most weight once this scan is weighed.
+
+    Args:
+        log_weights: (N,) log weights accumulated since the last resampling.
+        scan_log_lik: (N,) this scan's log-likelihoods (the first climb's).
+    Returns:
+        Its index (the smoothing gain is monotone, so it does not change the pick).
+    """
+    return int(np.argmax(np.asarray(log_weights, dtype=np.float64) + np.asarray(scan_log_lik, dtype=np.float64)))
+
+
 def match_fraction(score: np.ndarray, n_beams: int) -> np.ndarray:
     """Score per usable beam, in [0, 1]; 0 for a scan with no usable beam."""
     return np.asarray(score, dtype=np.float64) / n_beams if n_beams > 0 else np.zeros(np.shape(score))
@@ -89,14 +111,22 @@ class RecoverySearch:
     def enabled(self) -> bool:
         return self.config.min_fraction > 0.0
 
-    def triggered(self, score: np.ndarray, n_beams: int) -> bool:
-        """True when the best particle's score per usable beam is below the trigger level."""
+    def triggered(self, score: np.ndarray, n_beams: int, lead: int | None = None) -> bool:
+        """True when the lead particle's score per usable beam is below the trigger level.
+
+        Args:
+            score: (N,) first-climb scores.
+            n_beams: usable beams of the scan.
+            lead: index of the particle with the largest weight after this scan
+                (`lead_particle`); None: the best-scoring particle.
+        """
         if not self.enabled or n_beams == 0:
             return False
-        return float(match_fraction(score, n_beams).max()) < self.config.min_fraction
+        ref = float(np.max(score)) if lead is None else float(score[lead])
+        return float(match_fraction(np.array([ref]), n_beams)[0]) < self.config.min_fraction
 
     def search(self, grids, start_poses: np.ndarray, res, ranges, cosb, sinb, laser_offset,
-               n_beams: int) -> np.ndarray:
+               n_beams: int, lead: int | None = None) -> np.ndarray:
         """Search every particle; update `res` in place where the search finds a better match.
 
         Args:
@@ -106,6 +136,8 @@ class RecoverySearch:
             ranges, cosb, sinb: the scan's returns, as given to the matcher.
             laser_offset: laser pose in the robot frame.
             n_beams: usable beams of the scan (`usable_beams`), for the gain test.
+            lead: the lead particle (`lead_particle`): its own gain counts besides
+                the best score found against the best before; None: only the latter.
         Returns:
             (N,) bool, True where the particle's result was replaced.
         """
@@ -131,9 +163,15 @@ class RecoverySearch:
             found.append((climbed, j))
             found_score[p] = climbed.score[j]
         improved = np.zeros(n, dtype=bool)
-        # The filter has recovered only if its best hypothesis got clearly better; a
-        # small gain is another local optimum of an ambiguous scan (aces' corridors).
-        if found_score.max() - res.score.max() < self.config.min_gain * n_beams:
+        # The filter has recovered only if the hypothesis it carries got clearly better;
+        # a small gain is another local optimum of an ambiguous scan (aces' corridors).
+        # Either measure counts: the best score found against the best before (all
+        # particles matched poorly), or the lead's own gain (the lead matched poorly
+        # while a low-weight particle did not).
+        gain = found_score.max() - res.score.max()
+        if lead is not None:
+            gain = max(gain, found_score[lead] - res.score[lead])
+        if gain < self.config.min_gain * n_beams:
             return improved
         self.n_recovered += 1
         for p in np.nonzero(found_score > res.score)[0]:

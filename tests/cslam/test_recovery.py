@@ -13,7 +13,7 @@ from cslam.grid import TiledGrids, returns_of
 from cslam.matcher import ScanMatcher
 from cslam.motion import compose, relative, wrap
 from cslam.rbpf import Rbpf
-from cslam.recovery import RecoverySearch, candidate_offsets, match_fraction, usable_beams
+from cslam.recovery import RecoverySearch, candidate_offsets, lead_particle, match_fraction, usable_beams
 from cslam.scan import ScanSpec
 from cslam.slam_log import recovery_counts
 from tests.cslam.datasets import whole_log_relation_error
@@ -92,6 +92,43 @@ def test_good_match_does_not_trigger_and_small_gain_is_not_taken():
     assert search.n_triggers == 1 and search.n_recovered == 0
     assert np.array_equal(before[0], res.poses) and np.array_equal(before[1], res.score)
     assert np.array_equal(before[2], res.log_lik)
+
+
+def test_lead_particle_is_the_one_resampling_keeps():
+    # Weights since the last resampling plus this scan's likelihood decide, not the scan alone.
+    assert lead_particle(np.array([0.0, -50.0, 0.0]), np.array([-10.0, 0.0, -5.0])) == 2
+    assert lead_particle(np.zeros(3), np.array([-3.0, -1.0, -2.0])) == 1
+
+
+def test_a_lucky_low_weight_particle_does_not_hide_a_poor_lead():
+    # fr079 seed 3, reading 4655: one low-weight particle matched well (0.86), the
+    # particles carrying the weight did not (0.36); the best-scoring particle
+    # hid it and resampling then kept only badly matched ones.
+    g, (r, c, s) = _map_and_scan(SICK, n_particles=3)
+    m = ScanMatcher(MatcherConfig())
+    nb = usable_beams(r, m.config)
+    starts = np.array([TRUE + [0.0, 0.0, np.deg2rad(28)], TRUE + [0.02, 0.0, 0.01],
+                       TRUE + [0.0, 0.0, -np.deg2rad(28)]])
+    res = m.match(g, starts, r, c, s)
+    first = match_fraction(res.score, nb)
+    assert first[1] > 0.9 and first[0] < 0.6 and first[2] < 0.6, first
+    search = RecoverySearch(ON, m)
+    assert not search.triggered(res.score, nb)  # the best-scoring particle alone
+    log_w = np.array([0.0, -1e5, -1e5])  # particles 1 and 2 lost their weight on earlier scans
+    lead = lead_particle(log_w, res.log_lik)
+    assert lead == 0
+    assert search.triggered(res.score, nb, lead)
+    good = res.poses[1].copy(), res.score[1]
+    scores0 = res.score.copy()
+    improved = search.search(g, starts, res, r, c, s, (0.0, 0.0, 0.0), nb, lead)
+    assert search.n_recovered == 1 and improved[0] and improved[2]
+    err_th = np.rad2deg(np.abs(wrap(res.poses[:, 2] - TRUE[2])))
+    assert np.all(err_th < 0.5), err_th
+    assert res.score[1] >= good[1]  # a search never makes a match worse
+    if not improved[1]:
+        assert np.array_equal(res.poses[1], good[0])
+    # Had the well-matched particle carried the weight, nothing would have triggered.
+    assert not search.triggered(scores0, nb, 1)
 
 
 def _turn_log(error_deg=40.0):
