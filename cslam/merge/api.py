@@ -171,6 +171,12 @@ def merge_pair(
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no walls to align")
     # rank every hypothesis on a quarter of B's cells; the refined few get the full check
     scored = sorted(((verifier.check(t, stride=4), t) for t in hyps), key=lambda vt: -vt[0].rank)
+    # walls touching from behind (no shared free space) are no overlap
+    # (`Verification.contact_only`): left out of the ranking, so they neither win
+    # nor crowd the truth out of the refined few; the rival check is unchanged
+    scored = [(v, t) for v, t in scored if not v.contact_only]
+    if not scored:
+        return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no hypothesis shares free space")
     (occ_a, free_a), (occ_b, free_b) = render.masks(grid_a), render.masks(grid_b)
     occ_pts_b = render.points_of(occ_b, grid_b)
     normals = (surface_normals(occ_a, free_a), surface_normals(occ_b, free_b))
@@ -190,7 +196,7 @@ def merge_pair(
             continue  # far behind the leader: refining it would change nothing
         t_ref, _ = ctx.refiner.refine(t)
         refined.append((verifier.check(t_ref), t_ref))
-    refined.sort(key=lambda vt: -vt[0].rank)
+    refined.sort(key=lambda vt: (not vt[0].contact_only, vt[0].rank), reverse=True)
     best_v, best_t = _polish(ctx, *refined[0])
     return _judge(ctx, best_v, best_t, refined[1:] + scored[_REFINE_TOP:], may_promote=True)
 
@@ -235,6 +241,8 @@ def _judge(
     def reject(reason: str) -> PairResult:
         return PairResult(best_t, conf, best_v.acceptance_index, False, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
 
+    if best_v.contact_only:
+        return reject(f"{NO_OVERLAP}: the best hypothesis only touches A's walls from behind (no shared free space)")
     if not best_v.passes():
         return reject(
             f"{NO_OVERLAP}: best hypothesis has acceptance index {best_v.acceptance_index:.2f}, "

@@ -100,6 +100,16 @@ class Verification:
         )
 
     @property
+    def contact_only(self) -> bool:
+        """Whether the maps only touch: fewer free cells of B meet free cells of
+        A than walls meet walls. Two robots that saw the same place share the
+        free space they saw its walls from (at least the strip in front of
+        each wall); B's wall laid on A's from the far side, B's free space in
+        A's unknown beyond it, shares none. Such a contact explains walls but
+        no overlap: it is no merge."""
+        return bool(self.agree_cells - self.wall_agree_cells < self.wall_agree_cells)
+
+    @property
     def rank(self) -> float:
         """Ordering of competing hypotheses: wall agreement, discounted hard by
         disagreement (a wrong alignment can agree on many cells yet disagree on more)."""

@@ -1,0 +1,78 @@
+"""Map merging: walls that only touch from behind (no shared free space) are no overlap."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cslam.maps import OccupancyMap
+from cslam.merge.benchmark import generate_pairs
+from cslam.merge.verify import Verifier
+
+RES = 0.05
+
+
+def _wall_seen_from(side: int) -> OccupancyMap:
+    """A 2 m wall along x (rows 40-41) with the free space it was seen from
+    below it (side -1) or above it (side +1); the far side unknown."""
+    lo = np.zeros((82, 60), np.float32)
+    lo[40:42, 10:50] = 3.0
+    if side < 0:
+        lo[5:40, 10:50] = -2.0
+    else:
+        lo[42:77, 10:50] = -2.0
+    return OccupancyMap(lo, RES, (0.0, 0.0))
+
+
+def test_wall_touching_from_behind_is_contact_only_and_the_same_side_is_not():
+    a = _wall_seen_from(-1)
+    behind = Verifier(a, _wall_seen_from(+1)).check(np.zeros(3))
+    same = Verifier(a, _wall_seen_from(-1)).check(np.zeros(3))
+    assert behind.wall_agree_cells > 50 and behind.acceptance_index > 0.99
+    assert behind.contact_only
+    assert not same.contact_only
+    assert same.wall_agree_cells == behind.wall_agree_cells
+
+
+def test_merge_pair_refuses_two_rooms_laid_back_to_back():
+    # Two different rooms that share one wall, each mapped only from inside. Laid
+    # back to back the shared wall agrees perfectly and its jags pin the
+    # along-wall shift, but no free cell is shared: no overlap, nothing fused.
+    from cslam.merge.api import NO_OVERLAP, merge_pair
+
+    def room(side: int) -> OccupancyMap:
+        lo = np.zeros((140, 140), np.float32)
+        if side < 0:
+            lo[20:60, 20:120] = -2.0  # free inside, below the shared wall
+            lo[18:20, 20:120] = 3.0
+            lo[20:60, 18:20] = 3.0
+            lo[20:60, 120:122] = 3.0
+            lo[30:34, 40:44] = 3.0  # a pillar
+        else:
+            lo[62:88, 20:120] = -2.0  # free inside, above it (a shallower room)
+            lo[88:90, 20:120] = 3.0
+            lo[62:88, 18:20] = 3.0
+            lo[62:88, 120:122] = 3.0
+            lo[72:76, 95:99] = 3.0
+        lo[60:62, 20:120] = 3.0  # the shared wall
+        for c in range(30, 120, 17):  # its jags, each seen from its own side
+            if side < 0:
+                lo[56:60, c:c + 3] = 3.0
+            else:
+                lo[62:66, c + 8:c + 11] = 3.0
+        return OccupancyMap(lo, RES, (0.0, 0.0))
+
+    res = merge_pair(room(-1), room(+1), rng=np.random.default_rng(0))
+    assert not res.accepted
+    assert res.reason.startswith(NO_OVERLAP)
+
+
+def test_lab_pair_whose_truth_was_crowded_out_by_contacts_now_merges():
+    # World-raster benchmark pair 8 (lab, 57 % overlap): the true alignment passes
+    # verification, but back-to-back contacts outranked it, and one of them, as a
+    # rival, vetoed it. Left out of the ranking, the truth is found and accepted.
+    from cslam.merge.benchmark import run_benchmark
+
+    pairs = generate_pairs(100, 0, plan_source="worlds", worlds=("lab", "loop", "maze", "office"))
+    row = run_benchmark([pairs[8]], methods=["ours"], seed=0)["rows"][0]
+    assert row["kind"] == "overlap"
+    assert row["accepted"] and row["success"], row
