@@ -8,6 +8,7 @@
 # map exchange ("memory_samples": per process, with each filter's map tiles,
 # trajectory-tree nodes and per-reading bytes), so a leak shows as a rising series.
 #   bash scripts/long_run.sh [OUT_DIR] [extra cslam run options, e.g. --duration 120]
+# BENCHMARKS.md reports a two-hour run: bash scripts/long_run.sh runs/long_run_2h --duration 7200 --laps 60
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh >/dev/null
