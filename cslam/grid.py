@@ -42,6 +42,7 @@ from cslam.maps import OccupancyMap
 HITS, VISITS, SUMX, SUMY = 0, 1, 2, 3
 FULLNESS = 0.1  # GMapping's m_fullnessThreshold: occupied when hits > FULLNESS * visits
 OCC, BLK = 0, 1  # planes of TiledGrids.bits
+CLAIM_CHUNK_ENTRIES = 1 << 18  # tile-list entries per chunk of the parallel integration (4 MB)
 
 
 def words_per_row(tile_cells: int) -> int:
@@ -164,13 +165,12 @@ def _tiles_needed(xmin, xmax, ymin, ymax, shift, ox, oy, res):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, lx, ly, ex, ey, ranges, urange,
-           write):
+def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, lx, ly, ex, ey, ranges, urange):
     """Bresenham every beam of one particle's scan; returns the free count.
 
-    Each tile a ray enters is made private (`_writable`); with `write` the counts
-    and bits are updated too. Without it only the tiles are claimed, in the same
-    order, so a later writing pass finds them all private and changes no shared state.
+    Each tile a ray enters is made private (`_writable`, a no-op for a tile the
+    particle already owns), then its counts and bits are updated.
+    `_tile_visits` walks the same cells and lists those `_writable` calls.
     """
     mask = (1 << shift) - 1
     x0 = int(np.floor((lx - ox) / res))
@@ -193,14 +193,13 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
             if t_id != last_t:  # a tile made private stays private for this particle
                 k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y >> shift, x >> shift)
                 last_t = t_id
-            if write:
-                cy = y & mask
-                cx = x & mask
-                pool[k, cy, cx, VISITS] += 1.0
-                # One more visit, no hit: the bits can only clear, and only a set BLK
-                # bit (BLK includes OCC) can change.
-                if (bits[k, cy, BLK, cx >> 6] >> (cx & 63)) & 1:
-                    _set_bits(pool, bits, k, cy, cx)
+            cy = y & mask
+            cx = x & mask
+            pool[k, cy, cx, VISITS] += 1.0
+            # One more visit, no hit: the bits can only clear, and only a set BLK
+            # bit (BLK includes OCC) can change.
+            if (bits[k, cy, BLK, cx >> 6] >> (cx & 63)) & 1:
+                _set_bits(pool, bits, k, cy, cx)
             e2 = 2 * err
             if e2 >= ady:
                 err += ady
@@ -210,24 +209,145 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
                 y += sy
         if hit:
             k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y1 >> shift, x1 >> shift)
-            if write:
-                cy = y1 & mask
-                cx = x1 & mask
-                pool[k, cy, cx, HITS] += 1.0
-                pool[k, cy, cx, VISITS] += 1.0
-                pool[k, cy, cx, SUMX] += ex[b] - (ox + (x1 + 0.5) * res)
-                pool[k, cy, cx, SUMY] += ey[b] - (oy + (y1 + 0.5) * res)
-                _set_bits(pool, bits, k, cy, cx)
+            cy = y1 & mask
+            cx = x1 & mask
+            pool[k, cy, cx, HITS] += 1.0
+            pool[k, cy, cx, VISITS] += 1.0
+            pool[k, cy, cx, SUMX] += ex[b] - (ox + (x1 + 0.5) * res)
+            pool[k, cy, cx, SUMY] += ey[b] - (oy + (y1 + 0.5) * res)
+            _set_bits(pool, bits, k, cy, cx)
     return n_free
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _tile_visits(shift, ox, oy, res, lx, ly, ex, ey, ranges, urange, ty0, tx0, ntx, seen, out_ty, out_tx):
+    """The tiles `_trace` calls `_writable` on for this scan, each the first time, in its order.
+
+    Only first calls matter: after one the tile is the particle's own and the
+    rest do nothing. `seen` (False, one per tile of the scan's bounding box, whose
+    first tile is (ty0, tx0), ntx wide) marks them. The same Bresenham walk as
+    `_trace`, kept step for step (the parallel integration's equality test
+    compares the two paths); it reads nothing shared. Returns the count in out_*.
+    """
+    x0 = int(np.floor((lx - ox) / res))
+    y0 = int(np.floor((ly - oy) / res))
+    n = 0
+    for b in range(ranges.shape[0]):
+        x1 = int(np.floor((ex[b] - ox) / res))
+        y1 = int(np.floor((ey[b] - oy) / res))
+        adx = abs(x1 - x0)
+        ady = -abs(y1 - y0)
+        sx = 1 if x0 < x1 else -1
+        sy = 1 if y0 < y1 else -1
+        err = adx + ady
+        x, y = x0, y0
+        last_t = -1
+        while x != x1 or y != y1:
+            t_id = (y >> shift) * 65536 + (x >> shift)
+            if t_id != last_t:
+                last_t = t_id
+                i = ((y >> shift) - ty0) * ntx + (x >> shift) - tx0
+                if not seen[i]:
+                    seen[i] = True
+                    out_ty[n] = y >> shift
+                    out_tx[n] = x >> shift
+                    n += 1
+            e2 = 2 * err
+            if e2 >= ady:
+                err += ady
+                x += sx
+            if e2 <= adx:
+                err += adx
+                y += sy
+        if ranges[b] < urange:
+            i = ((y1 >> shift) - ty0) * ntx + (x1 >> shift) - tx0
+            if not seen[i]:
+                seen[i] = True
+                out_ty[n] = y1 >> shift
+                out_tx[n] = x1 >> shift
+                n += 1
+    return n
+
+
+def _visits_bound(reach_m: float, res: float, shift: int) -> int:
+    """Most distinct tiles one particle's scan can enter: its bounding box's, a
+    square of side 2 * reach around the laser (cells from the rounding added)."""
+    side = ((2 * int(np.ceil(reach_m / res)) + 4) >> shift) + 2
+    return side * side
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _record_tiles(j0, shift, ox, oy, res, laser_poses, ranges, cosb, sinb, urange, vis_ty, vis_tx, counts, needs):
+    """First pass of the parallel integration, in parallel: for particles j0.. j0 + len(counts) - 1,
+    the tiles each will make writable (`_tile_visits`) and its pool reserve (`_tiles_needed`)."""
+    nb = ranges.shape[0]
+    for jj in prange(counts.shape[0]):
+        j = j0 + jj
+        ex = np.empty(nb)
+        ey = np.empty(nb)
+        lx, ly = laser_poses[j, 0], laser_poses[j, 1]
+        xmin, xmax, ymin, ymax = _end_points(lx, ly, laser_poses[j, 2], ranges, cosb, sinb, urange, ex, ey)
+        need = _tiles_needed(xmin, xmax, ymin, ymax, shift, ox, oy, res)
+        needs[jj] = need
+        tx0 = int(np.floor((xmin - ox) / res)) >> shift
+        ty0 = int(np.floor((ymin - oy) / res)) >> shift
+        ntx = (int(np.floor((xmax - ox) / res)) >> shift) - tx0 + 1
+        seen = np.zeros(need, dtype=np.bool_)
+        counts[jj] = _tile_visits(shift, ox, oy, res, lx, ly, ex, ey, ranges, urange, ty0, tx0, ntx, seen,
+                                  vis_ty[jj], vis_tx[jj])
+
+
+@njit(cache=True, error_model="numpy")
+def _claim_recorded(pool, bits, refcount, free_stack, n_free, tables, particles, j0, vis_ty, vis_tx, counts, needs,
+                    copy_src, copy_dst):
+    """Replay the recorded `_writable` calls one particle after another (the pool
+    grown where `_integrate` would grow it): the same tables, reference counts and
+    pool indices as tracing serially. The tile copies themselves (the replay's
+    main cost) are only listed, source (-1: a new, empty tile) and destination,
+    for `_apply_copies`: a source is a tile that existed before this scan, and no
+    tile is written before the writing pass, so copying later copies the same data.
+    Returns the pool arrays, the free count and the number of copies listed."""
+    n_copies = 0
+    for jj in range(counts.shape[0]):
+        if n_free < needs[jj]:
+            pool, bits, refcount, free_stack, n_free = _grow_pool(pool, bits, refcount, free_stack, n_free, needs[jj])
+        table = tables[particles[j0 + jj]]
+        for i in range(counts[jj]):
+            ty, tx = vis_ty[jj, i], vis_tx[jj, i]
+            k = table[ty, tx]
+            if k >= 0 and refcount[k] == 1:
+                continue  # private already (as in `_writable`)
+            n_free -= 1
+            k_new = free_stack[n_free]
+            copy_src[n_copies] = k
+            copy_dst[n_copies] = k_new
+            n_copies += 1
+            if k >= 0:
+                refcount[k] -= 1
+            refcount[k_new] = 1
+            table[ty, tx] = k_new
+    return pool, bits, refcount, free_stack, n_free, n_copies
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _apply_copies(pool, bits, copy_src, copy_dst, n_copies):
+    """The copies `_claim_recorded` listed, in parallel (distinct destinations)."""
+    for i in prange(n_copies):
+        k, k_new = copy_src[i], copy_dst[i]
+        if k < 0:
+            pool[k_new] = 0.0
+            bits[k_new] = 0
+        else:
+            pool[k_new] = pool[k]
+            bits[k_new] = bits[k]
 
 
 @njit(cache=True, error_model="numpy")
 def _integrate(pool, bits, refcount, free_stack, n_free, tables, particles, shift, ox, oy, res,
-               laser_poses, ranges, cosb, sinb, urange, write):
+               laser_poses, ranges, cosb, sinb, urange):
     """Ray-trace one scan into the maps of `particles` (Bresenham per beam), one after another.
 
-    `ranges` holds only real returns (no-returns removed by the caller). Without
-    `write` only the tiles are made private (the first pass of `_write_private`).
+    `ranges` holds only real returns (no-returns removed by the caller).
     Returns the (possibly regrown) pool, bits, refcount, free stack and free count.
     """
     nb = ranges.shape[0]
@@ -240,7 +360,7 @@ def _integrate(pool, bits, refcount, free_stack, n_free, tables, particles, shif
         if n_free < need:
             pool, bits, refcount, free_stack, n_free = _grow_pool(pool, bits, refcount, free_stack, n_free, need)
         n_free = _trace(pool, bits, refcount, free_stack, n_free, tables[particles[j]], shift, ox, oy, res,
-                        lx, ly, ex, ey, ranges, urange, write)
+                        lx, ly, ex, ey, ranges, urange)
     return pool, bits, refcount, free_stack, n_free
 
 
@@ -259,7 +379,7 @@ def _write_private(pool, bits, refcount, free_stack, n_free, tables, particles, 
         lx, ly = laser_poses[j, 0], laser_poses[j, 1]
         _end_points(lx, ly, laser_poses[j, 2], ranges, cosb, sinb, urange, ex, ey)
         _trace(pool, bits, refcount, free_stack, n_free, tables[particles[j]], shift, ox, oy, res,
-               lx, ly, ex, ey, ranges, urange, True)
+               lx, ly, ex, ey, ranges, urange)
 
 
 def returns_of(spec, ranges_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -333,8 +453,11 @@ class TiledGrids:
             max_urange_m: usable range (longer returns clear up to it, mark nothing).
             particles: which maps (default all).
             parallel: trace the particles in parallel (numba threads): a first pass
-                makes the tiles private one particle after another, a second writes
-                them in parallel; same maps, same pool indices as one after another.
+                lists, in parallel, the tiles each particle's rays enter; those are
+                made private one particle after another (table and reference-count
+                updates only: a few per ray), the tile copies that needs run in
+                parallel, and a second pass writes the rays in parallel. Same maps,
+                same pool indices as one after another.
                 None: when numba has more than one thread and there is more than one map.
         """
         if particles is None:
@@ -349,12 +472,30 @@ class TiledGrids:
         args = (self.shift, float(self.origin[0]), float(self.origin[1]), self.res, laser_poses,
                 np.ascontiguousarray(ranges, dtype=np.float64), np.ascontiguousarray(cosb, dtype=np.float64),
                 np.ascontiguousarray(sinb, dtype=np.float64), float(max_urange_m))
-        self.pool, self.bits, self.refcount, self.free_stack, self.n_free = _integrate(
-            self.pool, self.bits, self.refcount, self.free_stack, self.n_free, self.tables, particles, *args,
-            not parallel)
-        if parallel:
-            _write_private(self.pool, self.bits, self.refcount, self.free_stack, self.n_free, self.tables, particles,
-                           *args)
+        if not parallel:
+            self.pool, self.bits, self.refcount, self.free_stack, self.n_free = _integrate(
+                self.pool, self.bits, self.refcount, self.free_stack, self.n_free, self.tables, particles, *args)
+            return
+        reach = float(min(ranges.max(), max_urange_m)) if ranges.size else 0.0
+        bound = _visits_bound(reach, self.res, self.shift)
+        # Particles in chunks, so the visit lists stay small (SICK rays cross many tiles).
+        chunk = max(1, min(particles.size, CLAIM_CHUNK_ENTRIES // bound))
+        vis_ty = np.empty((chunk, bound), dtype=np.int64)
+        vis_tx = np.empty((chunk, bound), dtype=np.int64)
+        counts = np.empty(chunk, dtype=np.int64)
+        needs = np.empty(chunk, dtype=np.int64)
+        for j0 in range(0, particles.size, chunk):
+            m = min(chunk, particles.size - j0)
+            _record_tiles(j0, *args, vis_ty, vis_tx, counts[:m], needs[:m])
+            n_calls = int(counts[:m].sum())
+            copy_src = np.empty(n_calls, dtype=np.int64)
+            copy_dst = np.empty(n_calls, dtype=np.int64)
+            self.pool, self.bits, self.refcount, self.free_stack, self.n_free, n_copies = _claim_recorded(
+                self.pool, self.bits, self.refcount, self.free_stack, self.n_free, self.tables, particles, j0,
+                vis_ty, vis_tx, counts[:m], needs[:m], copy_src, copy_dst)
+            _apply_copies(self.pool, self.bits, copy_src, copy_dst, n_copies)
+        _write_private(self.pool, self.bits, self.refcount, self.free_stack, self.n_free, self.tables, particles,
+                       *args)
 
     def resample(self, indices: np.ndarray) -> None:
         """Particle i becomes a copy of old particle indices[i]; maps shared, not copied."""

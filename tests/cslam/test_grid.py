@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+import cslam.grid as grid_module
 from cslam.config import GridConfig
 from cslam.grid import BLK, HITS, OCC, VISITS, TiledGrids, cell_bits, returns_of
 from cslam.scan import ScanSpec
@@ -137,9 +138,13 @@ def test_cell_bits_kept_in_step_with_counts(tile_cells):
     assert g.bits[used].any()
 
 
-def test_parallel_integration_gives_the_same_maps_and_tiles():
-    # Two passes (claim tiles one particle after another, then write in parallel)
-    # leave the same counts, bits, tables and free list as one pass per particle.
+@pytest.mark.parametrize("chunk_entries", [None, 1])
+def test_parallel_integration_gives_the_same_maps_and_tiles(monkeypatch, chunk_entries):
+    # Tiles listed in parallel, claimed one particle after another, then written in
+    # parallel: the same counts, bits, tables and free list as one pass per
+    # particle; also when the particles go in chunks of one.
+    if chunk_entries is not None:
+        monkeypatch.setattr(grid_module, "CLAIM_CHUNK_ENTRIES", chunk_entries)
     spec = ScanSpec.uniform(120, -np.pi, 2 * np.pi / 120, 0.1, 8.0)
     grids = [TiledGrids(GridConfig(resolution_m=RES, initial_size_m=4.0, tile_cells=16), 5) for _ in range(2)]
     rng = np.random.default_rng(8)
