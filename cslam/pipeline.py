@@ -79,10 +79,22 @@ class PipelineResult:
     link_stats: dict = field(default_factory=dict)
 
 
-def get_worker(name: str, spec: ScanSpec, slam_config, seed: int, kind: str):
-    """Factory for a robot's SLAM worker."""
+def worker_threads(n_workers: int, cpus: int | None = None) -> int:
+    """Numba threads for each of `n_workers` SLAM worker processes: the cores shared
+    out, at least one (each filter is parallel over its particles, and more threads
+    than cores only make them wait on each other)."""
+    import os
+
+    import numba
+
+    cpus = (os.cpu_count() or 1) if cpus is None else cpus
+    return max(1, min(int(numba.config.NUMBA_NUM_THREADS), cpus // max(1, int(n_workers))))
+
+
+def get_worker(name: str, spec: ScanSpec, slam_config, seed: int, kind: str, threads: int | None = None):
+    """Factory for a robot's SLAM worker (`threads`: numba threads of a worker process; None: numba's default)."""
     if kind == "process":
-        return ProcessSlamWorker(name, spec, slam_config, seed)
+        return ProcessSlamWorker(name, spec, slam_config, seed, threads=threads)
     return LocalSlamWorker(spec, slam_config, seed)
 
 
@@ -104,8 +116,9 @@ class CslamPipeline:
         self.config = config
         self._models = sensor_models if isinstance(sensor_models, dict) else {a: sensor_models for a in self.agents}
         self._seed = int(seed)
+        threads = worker_threads(len(self.agents))
         self.slam = {
-            a: get_worker(a, spec, slam_config, self._seed + 1000 * i + 1, config.workers)
+            a: get_worker(a, spec, slam_config, self._seed + 1000 * i + 1, config.workers, threads)
             for i, a in enumerate(self.agents)
         }
         self._last: dict[str, Snapshot] = {}

@@ -84,7 +84,10 @@ class LocalSlamWorker:
 
     def memory_parts(self) -> dict:
         """The filter's `memory_parts`, the worker's rows and this process's RSS and anonymous RSS (MB)."""
+        import numba
+
         parts = dict(self._rbpf.memory_parts()) if self._rbpf is not None else {}
+        parts["numba_threads"] = numba.get_num_threads()
         parts["rss_mb"] = rss_mb()
         parts["anon_rss_mb"] = anon_rss_mb()
         return parts
@@ -114,8 +117,12 @@ class LocalSlamWorker:
         pass
 
 
-def _worker_main(spec, config, seed, inbox, outbox) -> None:
+def _worker_main(spec, config, seed, inbox, outbox, threads=None) -> None:
     try:
+        if threads is not None:
+            import numba
+
+            numba.set_num_threads(threads)
         worker = LocalSlamWorker(spec, config, seed)
         while True:
             msg = inbox.get()
@@ -140,7 +147,8 @@ class ProcessSlamWorker:
     slow filter; `snapshot` and `result` wait for the queue to drain.
     """
 
-    def __init__(self, name: str, spec: ScanSpec, config, seed: int, *, start_method: str | None = None) -> None:
+    def __init__(self, name: str, spec: ScanSpec, config, seed: int, *, start_method: str | None = None,
+                 threads: int | None = None) -> None:
         self.name = name
         # spawn, not fork: the parent may already run OpenMP threads (torch, numba),
         # and a forked child of such a process can deadlock or be terminated.
@@ -148,7 +156,8 @@ class ProcessSlamWorker:
         self._inbox = ctx.Queue()
         self._outbox = ctx.Queue()
         self.process = ctx.Process(
-            target=_worker_main, args=(spec, config, seed, self._inbox, self._outbox), name=f"slam-{name}", daemon=True
+            target=_worker_main, args=(spec, config, seed, self._inbox, self._outbox, threads), name=f"slam-{name}",
+            daemon=True
         )
         self.process.start()
 

@@ -37,3 +37,35 @@ def test_worker_result_is_the_filters_rows_and_best_path():
     # Processed readings carry the best particle's path; the rest are filled from odometry.
     readings, _, traj = ref.trajectory_of(ref.best_particle)
     assert np.array_equal(out.poses, poses_at_readings(odom[:n], readings, traj))
+
+
+def test_worker_threads_share_the_cores_out():
+    import numba
+
+    from cslam.pipeline import worker_threads
+
+    top = numba.config.NUMBA_NUM_THREADS
+    assert worker_threads(2, cpus=2) == 1
+    assert worker_threads(4, cpus=2) == 1  # never below one
+    assert worker_threads(1, cpus=2) == min(top, 2)
+    assert worker_threads(2, cpus=16) == min(top, 8)
+
+
+def test_worker_process_runs_with_the_threads_it_was_given():
+    from cslam.worker import ProcessSlamWorker
+
+    spec = ScanSpec.lds01()
+    cfg = get_profile("turtlebot3")
+    from dataclasses import replace
+
+    cfg = replace(cfg, filter=replace(cfg.filter, particles=3)).validate()
+    t, _, odom, ranges = synthetic_log(spec, room_segments(6.0, 4.0), square_route(6.0, 4.0),
+                                       np.random.default_rng(3), step_m=0.1, range_std_m=0.01)
+    w = ProcessSlamWorker("robot_0", spec, cfg, seed=1, threads=1)
+    try:
+        for k in range(5):
+            w.submit(odom[k], ranges[k], t[k])
+        snap = w.snapshot()
+    finally:
+        w.close()
+    assert snap.memory["numba_threads"] == 1 and snap.n_read == 5
