@@ -243,6 +243,10 @@ class CslamPipeline:
         self.merges.append(rec)
         return rec
 
+    def scans_processed(self) -> dict[str, int]:
+        """{agent: scans its filter had processed at its latest snapshot} (0 before the first)."""
+        return {a: (self._last[a].n_processed if a in self._last else 0) for a in self.agents}
+
     def memory_parts(self) -> dict[str, dict]:
         """{agent: what its SLAM worker held at the latest snapshot} (see `Snapshot.memory`)."""
         return {a: dict(s.memory) for a, s in self._last.items() if s.memory}

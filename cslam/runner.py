@@ -281,7 +281,10 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
                     on_merge(rec, pipeline)
             if bar is not None:
                 n_acc = sum(m.n_accepted for m in pipeline.merges)
-                bar.set_postfix_str(f"t={t:.0f}s merges={len(pipeline.merges)} accepted={n_acc}", refresh=False)
+                # Scans processed per robot as of the last exchange (the workers are asked only then).
+                scans = "/".join(str(n) for n in pipeline.scans_processed().values())
+                bar.set_postfix_str(f"t={t:.0f}s scans={scans} merges={len(pipeline.merges)} accepted={n_acc}",
+                                    refresh=False)
                 bar.update(1)
             if not env.agents:
                 break
