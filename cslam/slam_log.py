@@ -3,8 +3,8 @@
 The trajectory has one pose per laser reading of the input, with the input's
 timestamps: a processed reading gets the best particle's pose at that scan (from
 its ancestry, so poses that resampling later corrected are the corrected ones);
-any other reading gets the pose of the last processed scan before it composed
-with the odometry since.
+any other reading gets the pose of the processed scan nearest to it in time
+composed with the odometry between the two (`cslam.trajectory.poses_at_readings`).
 """
 
 from __future__ import annotations
@@ -16,26 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from cslam.config import SlamConfig
-from cslam.motion import compose, relative
 from cslam.rbpf import Rbpf
-
-
-def per_reading_poses(readings_processed: np.ndarray, poses_processed: np.ndarray,
-                      odom: np.ndarray) -> np.ndarray:
-    """Pose at every reading: processed ones as given, the rest extrapolated with odometry.
-
-    Args:
-        readings_processed: (K,) increasing indices of the processed readings (first is 0).
-        poses_processed: (K, 3) filter poses at them.
-        odom: (N, 3) odometry pose at every reading.
-    Returns:
-        (N, 3) poses.
-    """
-    n = odom.shape[0]
-    last = np.searchsorted(readings_processed, np.arange(n), side="right") - 1
-    last = np.clip(last, 0, None)
-    anchor = readings_processed[last]
-    return compose(poses_processed[last], relative(odom[anchor], odom))
+from cslam.trajectory import poses_at_readings
 
 
 def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: bool = True) -> dict:
@@ -65,10 +47,11 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
     # the odometry the filter used (lag-corrected), so unprocessed readings
     # extrapolate along the same odometry as the processed ones
     odom = f.scan_odometry()
-    poses = per_reading_poses(idx, poses_k, odom)
+    t = np.array([r.t for r in readings], dtype=np.float64)
+    poses = poses_at_readings(odom, idx, poses_k, t)
     return {
         "rbpf": f,
-        "t": np.array([r.t for r in readings], dtype=np.float64),
+        "t": t,
         "poses": poses,
         "wall_s": wall,
         "cpu_s": cpu,

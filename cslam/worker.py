@@ -110,7 +110,7 @@ class LocalSlamWorker:
         # The best particle's own path (its ancestry, one node per processed
         # reading), not the online estimates.
         idx, _, traj = f.trajectory_of(f.best_particle)
-        poses = poses_at_readings(odom, idx, traj)
+        poses = poses_at_readings(odom, idx, traj, t)
         return SlamResult(f.best_map(), t, poses, odom, idx, len(t), len(idx), self._cpu_s, self._pose_std())
 
     def close(self) -> None:

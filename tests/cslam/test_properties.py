@@ -444,3 +444,24 @@ def test_relation_error_refuses_non_finite_trajectories() -> None:
         relation_error(t, np.array([[0, 0, 0], [np.nan, 0, 0]], dtype=float), rel)
     with pytest.raises(ValueError, match="must be finite"):
         relation_error(np.array([0.0, np.nan]), np.zeros((2, 3)), rel)
+
+
+def test_poses_at_readings_hangs_each_reading_off_the_nearest_processed_one() -> None:
+    # Odometry drifts 0.1 m per reading along x; the filter's poses at readings 0 and 4
+    # are the truth (x = 0 and 4 * 0.9). Readings 1-2 go forward from 0, reading 3
+    # (nearer 4 in time) backward from 4, so its error is one step's drift, not three.
+    odom = np.array([[1.0 * k, 0.0, 0.0] for k in range(6)])
+    truth_x = 0.9 * np.arange(6)
+    idx = np.array([0, 4])
+    poses = np.array([[0.0, 0.0, 0.0], [truth_x[4], 0.0, 0.0]])
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    out = poses_at_readings(odom, idx, poses, t)
+    np.testing.assert_allclose(out[:, 0], [0.0, 1.0, 2.0, truth_x[4] - 1.0, truth_x[4], truth_x[4] + 1.0])
+    # By time, not index: reading 2 closer in time to reading 4 is taken from it.
+    t_uneven = np.array([0.0, 1.0, 3.5, 3.6, 4.0, 5.0])
+    out = poses_at_readings(odom, idx, poses, t_uneven)
+    assert out[2, 0] == truth_x[4] - 2.0
+    # A tie (reading 2, two steps from each) goes to the one before.
+    assert poses_at_readings(odom, idx, poses, t)[2, 0] == 2.0
+    with pytest.raises(ValueError, match="t_all"):
+        poses_at_readings(odom, idx, poses, t[:3])

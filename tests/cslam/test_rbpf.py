@@ -11,7 +11,7 @@ from cslam.config import PROFILES, SlamConfig, config_from_dict, get_profile, lo
 from cslam.errors import InputError
 from cslam.rbpf import Rbpf
 from cslam.scan import ScanSpec
-from cslam.slam_log import per_reading_poses
+from cslam.trajectory import poses_at_readings
 from tests.cslam.datasets import whole_log_relation_error
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -56,7 +56,7 @@ def test_synthetic_room_trajectory_and_map_error(room_log):
     from cslam.motion import compose, relative
 
     odom_w = compose(true[0], relative(odom[0], odom))
-    poses = per_reading_poses(idx, poses_k, odom_w)
+    poses = poses_at_readings(odom_w, idx, poses_k, t)
     ate = np.sqrt(np.mean(np.sum((poses[:, :2] - true[:, :2]) ** 2, 1)))
     ate_odom = np.sqrt(np.mean(np.sum((odom_w[:, :2] - true[:, :2]) ** 2, 1)))
     # Measured (20 particles, seed 0, shipped turtlebot3 profile): ATE 0.065 m against

@@ -34,9 +34,10 @@ def test_worker_result_is_the_filters_rows_and_best_path():
     assert out.processed_idx.tolist() == processed
     assert np.array_equal(out.t, t[:n]) and np.array_equal(out.odom, odom[:n])
     assert out.poses.shape == (n, 3) and np.isfinite(out.poses).all()
-    # Processed readings carry the best particle's path; the rest are filled from odometry.
+    # Processed readings carry the best particle's path; the rest are filled from odometry
+    # off the nearest processed reading in time.
     readings, _, traj = ref.trajectory_of(ref.best_particle)
-    assert np.array_equal(out.poses, poses_at_readings(odom[:n], readings, traj))
+    assert np.array_equal(out.poses, poses_at_readings(odom[:n], readings, traj, t[:n]))
 
 
 def test_worker_threads_share_the_cores_out():
