@@ -188,9 +188,10 @@ class Rbpf:
         n_beams = usable_beams(r, mc)
         # Judge the match of the particle resampling would keep, not of the best
         # scorer: a lucky low-weight particle matching well is dropped all the same.
-        lead = lead_particle(self.log_weights, res.log_lik)
-        if self.recovery.triggered(res.score, n_beams, lead):
-            self.recovery.search(self.grids, self.poses, res, r, cb, sb, off, n_beams, lead)
+        if self.recovery.enabled:
+            lead = lead_particle(self.log_weights, res.log_lik)
+            if self.recovery.triggered(res.score, n_beams, lead):
+                self.recovery.search(self.grids, self.poses, res, r, cb, sb, off, n_beams, lead)
         ok = res.score > mc.min_score
         self.n_match_refused += int((~ok).sum())
         new = self.poses.copy()

@@ -47,7 +47,7 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
     # the odometry the filter used (lag-corrected), so unprocessed readings
     # extrapolate along the same odometry as the processed ones
     odom = f.scan_odometry()
-    t = np.array([r.t for r in readings], dtype=np.float64)
+    t = f.reading_times()
     poses = poses_at_readings(odom, idx, poses_k, t)
     return {
         "rbpf": f,

@@ -1,5 +1,7 @@
 """The SLAM worker's result comes from the filter's own per-reading rows."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from cslam.bench_rbpf import room_segments, square_route, synthetic_log
@@ -7,17 +9,21 @@ from cslam.config import get_profile
 from cslam.rbpf import Rbpf
 from cslam.scan import ScanSpec
 from cslam.trajectory import poses_at_readings
-from cslam.worker import LocalSlamWorker
+from cslam.worker import LocalSlamWorker, ProcessSlamWorker
+
+
+def _lds_room(particles: int):
+    """(spec, turtlebot3 config with `particles`, synthetic room log (t, true, odom, ranges))."""
+    spec = ScanSpec.lds01()
+    cfg = get_profile("turtlebot3")
+    cfg = replace(cfg, filter=replace(cfg.filter, particles=particles)).validate()
+    log = synthetic_log(spec, room_segments(6.0, 4.0), square_route(6.0, 4.0), np.random.default_rng(3),
+                        step_m=0.1, range_std_m=0.01)
+    return spec, cfg, log
 
 
 def test_worker_result_is_the_filters_rows_and_best_path():
-    spec = ScanSpec.lds01()
-    cfg = get_profile("turtlebot3")
-    from dataclasses import replace
-
-    cfg = replace(cfg, filter=replace(cfg.filter, particles=5)).validate()
-    t, _, odom, ranges = synthetic_log(spec, room_segments(6.0, 4.0), square_route(6.0, 4.0),
-                                       np.random.default_rng(3), step_m=0.1, range_std_m=0.01)
+    spec, cfg, (t, _, odom, ranges) = _lds_room(5)
     n = 120
     worker = LocalSlamWorker(spec, cfg, seed=4)
     # The same filter, fed by hand, says which readings it processed.
@@ -53,15 +59,7 @@ def test_worker_threads_share_the_cores_out():
 
 
 def test_worker_process_runs_with_the_threads_it_was_given():
-    from cslam.worker import ProcessSlamWorker
-
-    spec = ScanSpec.lds01()
-    cfg = get_profile("turtlebot3")
-    from dataclasses import replace
-
-    cfg = replace(cfg, filter=replace(cfg.filter, particles=3)).validate()
-    t, _, odom, ranges = synthetic_log(spec, room_segments(6.0, 4.0), square_route(6.0, 4.0),
-                                       np.random.default_rng(3), step_m=0.1, range_std_m=0.01)
+    spec, cfg, (t, _, odom, ranges) = _lds_room(3)
     w = ProcessSlamWorker("robot_0", spec, cfg, seed=1, threads=1)
     try:
         for k in range(5):
