@@ -194,31 +194,38 @@ def bench_rbpf(particle_counts=(30, 100, 300, 600), *, n_processed: int = 20, se
 
     Returns:
         {"lds360": [...], "sick180": [...], "lds360_climb_lskip4": [...], "map_size": [...],
-        "lds360_threads": [...], "memory_600_particles_20m": {...}},
-        one dict per run (ms per processed scan wall and CPU, map MB, peak RSS MB);
-        "lds360_threads" is the largest particle count with 1 and with 2 numba
-        threads (only 1 when NUMBA_NUM_THREADS is 1).
+        "two_threads": [...], "memory_600_particles_20m": {...}},
+        one dict per run (ms per processed scan wall and CPU, map MB, peak RSS MB),
+        all on one numba thread except "two_threads": per scan type and particle
+        count, the same run on 1 and then 2 threads, with whether their poses and
+        weights are identical (empty when NUMBA_NUM_THREADS is 1).
     """
     import numba
 
     lds = ScanSpec.lds01()
     sick = ScanSpec.uniform(180, -np.pi / 2, np.pi / 180, 0.0, 50.0)
     out = {"lds360": [], "sick180": [], "map_size": []}
+    scans = (("lds360", lds, get_profile("turtlebot3"), (8.0, 6.0)), ("sick180", sick, get_profile("sick"), (20.0, 15.0)))
     for n in particle_counts:
-        out["lds360"].append(time_per_scan(lds, get_profile("turtlebot3"), n, n_processed=n_processed, seed=seed))
-        out["sick180"].append(time_per_scan(sick, get_profile("sick"), n, room_m=(20.0, 15.0),
-                                            n_processed=n_processed, seed=seed))
+        for name, spec, cfg, room in scans:
+            out[name].append(time_per_scan(spec, cfg, n, room_m=room, n_processed=n_processed, seed=seed, threads=1))
     # Real time at 600 particles needs the coarse climb (matcher.climb_lskip, opt-in).
     tb3 = get_profile("turtlebot3")
     coarse = replace(tb3, matcher=replace(tb3.matcher, climb_lskip=4))
-    out["lds360_climb_lskip4"] = [time_per_scan(lds, coarse, n, n_processed=n_processed, seed=seed)
+    out["lds360_climb_lskip4"] = [time_per_scan(lds, coarse, n, n_processed=n_processed, seed=seed, threads=1)
                                   for n in particle_counts]
-    n_max = max(particle_counts)
-    out["lds360_threads"] = [time_per_scan(lds, get_profile("turtlebot3"), n_max, n_processed=n_processed, seed=seed,
-                                           threads=k)
-                             for k in range(1, min(2, numba.config.NUMBA_NUM_THREADS) + 1)]
+    out["two_threads"] = []
+    if numba.config.NUMBA_NUM_THREADS >= 2:
+        for n in particle_counts:
+            for name, spec, cfg, room in scans:
+                one, two = (time_per_scan(spec, cfg, n, room_m=room, n_processed=n_processed, seed=seed, threads=k)
+                            for k in (1, 2))
+                same = one["poses_sha1"] == two["poses_sha1"] and one["weights_sha1"] == two["weights_sha1"]
+                out["two_threads"].append({"scan": name, "particles": n, "ms_1_thread": one["ms_per_processed_scan"],
+                                           "ms_2_threads": two["ms_per_processed_scan"], "identical": same})
     for side in (6.0, 12.0, 20.0):
-        r = time_per_scan(lds, get_profile("turtlebot3"), 100, room_m=(side, side), n_processed=n_processed, seed=seed)
+        r = time_per_scan(lds, get_profile("turtlebot3"), 100, room_m=(side, side), n_processed=n_processed, seed=seed,
+                          threads=1)
         r["room_side_m"] = side
         out["map_size"].append(r)
     if with_memory_lap:
