@@ -109,6 +109,13 @@ class MatcherConfig:
         null_likelihood: per-beam log-likelihood when no hit is near (GMapping's -0.5).
         proposal: "optimum" (the pose the matcher found, as the C++ GMapping does) or
             "gaussian" (sample from the Gaussian fitted to the likelihood around it).
+        odom_prior_weight: weight of the odometry prediction in the climb's objective
+            (score - weight / 2 * Mahalanobis^2 under the motion model's noise); 0
+            (GMapping) climbs on the scan alone. Not in GMapping: like Cartographer's
+            scan matcher's translation / rotation delta costs, it keeps directions
+            the scan leaves unconstrained (a corridor's axis) on the odometry.
+        odom_prior_min_std_m, odom_prior_min_std_rad: floors of the prediction's std
+            (the motion model gives 0 when the robot stands still).
     """
 
     sigma: float = 0.05
@@ -125,6 +132,9 @@ class MatcherConfig:
     max_urange_m: float = 80.0
     null_likelihood: float = -0.5
     proposal: str = "optimum"
+    odom_prior_weight: float = 0.0
+    odom_prior_min_std_m: float = 0.01
+    odom_prior_min_std_rad: float = 0.01
 
     def validate(self) -> None:
         for name in ("sigma", "lsigma", "ogain", "lstep", "astep", "max_urange_m"):
@@ -135,6 +145,9 @@ class MatcherConfig:
         _int_range("matcher.climb_lskip", self.climb_lskip, 0, 100)
         _int_range("matcher.climb_full_levels", self.climb_full_levels, 0, self.iterations + 1)
         _non_negative("matcher.min_score", self.min_score)
+        _non_negative("matcher.odom_prior_weight", self.odom_prior_weight)
+        _positive("matcher.odom_prior_min_std_m", self.odom_prior_min_std_m)
+        _positive("matcher.odom_prior_min_std_rad", self.odom_prior_min_std_rad)
         if self.proposal not in ("optimum", "gaussian"):
             raise InputError(f"matcher.proposal: must be 'optimum' or 'gaussian', got {self.proposal!r}")
 

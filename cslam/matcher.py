@@ -232,9 +232,26 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
+def _log_prior(x, y, th, prior):
+    """-0.5 * weight * Mahalanobis^2 of (x, y, th) from the odometry prediction.
+
+    `prior` = (cx, cy, cth, cos cth, sin cth, w/var_x, w/var_y, w/var_th): the
+    prediction and the weighted inverse variances in its own frame (the motion
+    model's noise is independent along, across and in yaw).
+    """
+    dx = x - prior[0]
+    dy = y - prior[1]
+    lx = prior[3] * dx + prior[4] * dy
+    ly = -prior[4] * dx + prior[3] * dy
+    dth = th - prior[2]
+    dth = (dth + np.pi) % (2.0 * np.pi) - np.pi
+    return -0.5 * (prior[5] * lx * lx + prior[6] * ly * ly + prior[7] * dth * dth)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
            kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full,
-           n_ev0, use_cut):
+           n_ev0, use_cut, prior, use_prior):
     """GMapping's hill climber from (x0, y0, th0), scoring every `step`-th beam.
 
     Three shortcuts that leave the climb's path, optimum, score and likelihood
@@ -244,23 +261,28 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     score; with `use_cut`, a candidate stops being scored once it cannot beat the
     current best (its stored likelihood is then partial: no Gaussian fit then).
     Evaluated poses go to ev_pose / ev_lik / ev_score / ev_full from index n_ev0 on.
-    Returns (x, y, th, score, lik, n_evals, n_scored) with score and lik over the
-    beams used, n_evals counting from 0 (so including the n_ev0 already stored),
-    n_scored the poses actually scored (not taken from the store).
+    With `use_prior` the climb maximises score + `_log_prior` (the odometry
+    prediction's pull, see `ScanMatcher.match`); without it the prior is 0.0 and
+    the climb is GMapping's, bit for bit.
+    Returns (x, y, th, score, lik, n_evals, n_scored) with score (of the scan alone)
+    and lik over the beams used, n_evals counting from 0 (so including the n_ev0
+    already stored), n_scored the poses actually scored (not taken from the store).
     """
     cx, cy, cth = x0, y0, th0
-    cur, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
+    cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
+                                 ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
+    # `cur` is the climb's objective: the score plus the prior's pull (0.0 without it).
+    cur = cur_s + (_log_prior(cx, cy, cth, prior) if use_prior else 0.0)
     n_ev = n_ev0
     ev_pose[n_ev, 0] = cx
     ev_pose[n_ev, 1] = cy
     ev_pose[n_ev, 2] = cth
     ev_lik[n_ev] = cur_l
-    ev_score[n_ev] = cur
+    ev_score[n_ev] = cur_s
     ev_full[n_ev] = True
     n_ev += 1
     n_scored = 1
-    best_score = -1.0
+    best_score = -np.inf
     ld = lstep
     ad = astep
     refinement = 0
@@ -273,7 +295,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
             ad *= 0.5
             came_from = -1
         best_score = cur
-        bx, by, bth, bl = cx, cy, cth, cur_l
+        bx, by, bth, bs, bl = cx, cy, cth, cur_s, cur_l
         moved = -1
         for m in range(6):
             if m == came_from:
@@ -291,6 +313,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                 tth += ad
             else:
                 tth -= ad
+            pr = _log_prior(tx, ty, tth, prior) if use_prior else 0.0
             seen = -1
             for j in range(n_ev0, n_ev):
                 if ev_pose[j, 0] == tx and ev_pose[j, 1] == ty and ev_pose[j, 2] == tth:
@@ -300,7 +323,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                 sc, lk, full = ev_score[seen], ev_lik[seen], ev_full[seen]
             else:
                 # A partial score stays below `cur`, and `cur` only grows: never a move.
-                cut = cur - CUT_MARGIN if use_cut else -np.inf
+                cut = cur - pr - CUT_MARGIN if use_cut else -np.inf
                 sc, lk, used = _score_lik(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
                                           ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, cut)
                 full = used >= 0
@@ -313,23 +336,23 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                 ev_score[n_ev] = sc
                 ev_full[n_ev] = full
                 n_ev += 1
-            if full and sc > cur:
-                cur = sc
-                bx, by, bth, bl = tx, ty, tth, lk
+            if full and sc + pr > cur:
+                cur = sc + pr
+                bx, by, bth, bs, bl = tx, ty, tth, sc, lk
                 moved = m
-        cx, cy, cth, cur_l = bx, by, bth, bl
+        cx, cy, cth, cur_s, cur_l = bx, by, bth, bs, bl
         # Moves come in opposite pairs (0, 1), (2, 3), (4, 5).
         came_from = moved ^ 1 if moved >= 0 else -1
         rounds += 1
         if not (cur > best_score or refinement < iterations) or rounds >= MAX_ROUNDS:
             break
-    return cx, cy, cth, cur, cur_l, n_ev, n_scored
+    return cx, cy, cth, cur_s, cur_l, n_ev, n_scored
 
 
 @njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
 def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
                kernel, sigma, lsigma, null_l, step, climb_step, full_levels, lstep, astep, iterations, fit,
-               out_pose, out_score, out_lik, out_mean, out_cov, out_nev, out_nscored):
+               priors, use_prior, out_pose, out_score, out_lik, out_mean, out_cov, out_nev, out_nscored):
     n = poses.shape[0]
     max_ev = 2 * (6 * MAX_ROUNDS + 1)
     n_full = (ex.shape[0] + step - 1) // step
@@ -354,14 +377,15 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
                                                   lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l,
                                                   climb_step, lstep, astep, it_coarse, ev_pose, ev_lik, ev_score,
-                                                  ev_full, 0, use_cut)
+                                                  ev_full, 0, use_cut, priors[p], use_prior)
             for j in range(n_ev):
                 ev_lik[j] *= lik_scale
             if full_levels > 0:
                 x, y, th, sc, lk, n_ev, n_sc2 = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x,
                                                        lo_y, lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l,
                                                        step, lstep * fine, astep * fine, iterations - it_coarse - 1,
-                                                       ev_pose, ev_lik, ev_score, ev_full, n_ev, use_cut)
+                                                       ev_pose, ev_lik, ev_score, ev_full, n_ev, use_cut,
+                                                       priors[p], use_prior)
                 n_sc += n_sc2
             else:
                 # The weight and the min_score test use the full scan at the optimum.
@@ -372,7 +396,7 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
                                                   lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step,
                                                   lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full, 0,
-                                                  use_cut)
+                                                  use_cut, priors[p], use_prior)
         out_nscored[p] = n_sc
         out_pose[p, 0] = x
         out_pose[p, 1] = y
@@ -483,7 +507,8 @@ class ScanMatcher:
         return np.ascontiguousarray(r * cb), np.ascontiguousarray(r * sb), cb, sb
 
     def match(self, grids, poses: np.ndarray, ranges: np.ndarray, cosb: np.ndarray, sinb: np.ndarray,
-              laser_offset=(0.0, 0.0, 0.0), *, fit: bool | None = None) -> MatchResult:
+              laser_offset=(0.0, 0.0, 0.0), *, fit: bool | None = None, prediction: np.ndarray | None = None,
+              prediction_std: np.ndarray | None = None) -> MatchResult:
         """Hill-climb every particle's pose in its own map.
 
         Args:
@@ -495,6 +520,13 @@ class ScanMatcher:
                 proposal samples from it (`proposal: gaussian`). Without the fit the
                 climb skips candidates that cannot win: same optimum, score and
                 likelihood, less work.
+            prediction: (N, 3) each particle's odometry prediction (its pose at the last
+                processed scan composed with the odometry since); with
+                `odom_prior_weight` > 0 the climb maximises score - weight / 2 *
+                Mahalanobis^2 from it, so a direction the scan does not constrain (a
+                corridor's axis) follows the odometry instead of drifting.
+            prediction_std: (3,) std of the prediction along, across and in yaw (the
+                motion model's, floored by `odom_prior_min_std_m` / `_rad`).
         Returns:
             MatchResult with the optimum, its score and log-likelihood, and the Gaussian fit.
         """
@@ -507,11 +539,21 @@ class ScanMatcher:
         climb_step = max(c.lskip, c.climb_lskip) + 1
         if fit is None:
             fit = c.proposal == "gaussian"
+        use_prior = c.odom_prior_weight > 0.0 and prediction is not None
+        priors = np.zeros((n, 8))
+        if use_prior:
+            pred = np.asarray(prediction, dtype=np.float64)
+            std = np.maximum(np.asarray(prediction_std, dtype=np.float64),
+                             [c.odom_prior_min_std_m, c.odom_prior_min_std_m, c.odom_prior_min_std_rad])
+            priors[:, :3] = pred
+            priors[:, 3] = np.cos(pred[:, 2])
+            priors[:, 4] = np.sin(pred[:, 2])
+            priors[:, 5:] = c.odom_prior_weight / std ** 2
         _match_all(grids.pool, grids.bits, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
                    grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
                    c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, step, climb_step, c.climb_full_levels,
                    c.lstep, c.astep,
-                   c.iterations, bool(fit), res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals,
+                   c.iterations, bool(fit), priors, use_prior, res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals,
                    res.n_scored)
         res.poses[:, 2] = (res.poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
         res.mean[:, 2] = (res.mean[:, 2] + np.pi) % (2 * np.pi) - np.pi

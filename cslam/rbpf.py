@@ -86,6 +86,7 @@ class Rbpf:
         self._lin = 0.0
         self._ang = 0.0
         self._last_update_t = -np.inf
+        self._odom_processed: np.ndarray | None = None  # odometry at the last processed scan
         self.n_readings = 0
         self.n_processed = 0
         self.n_resamples = 0
@@ -146,6 +147,7 @@ class Rbpf:
             drawn = self._maybe_resample()
             self._integrate(r, cb, sb, drawn)
         self._add_nodes(reading)
+        self._odom_processed = odom
         self._lin = 0.0
         self._ang = 0.0
         self._last_update_t = float(t)
@@ -184,7 +186,7 @@ class Rbpf:
     def _correct(self, r, cb, sb) -> None:
         mc = self.config.matcher
         off = self.spec.laser_offset
-        res = self.matcher.match(self.grids, self.poses, r, cb, sb, off)
+        res = self.matcher.match(self.grids, self.poses, r, cb, sb, off, **self._prediction())
         n_beams = usable_beams(r, mc)
         # Judge the match of the particle resampling would keep, not of the best
         # scorer: a lucky low-weight particle matching well is dropped all the same.
@@ -215,6 +217,19 @@ class Rbpf:
             lik[sub] = lik_sub
         self.log_weights += lik
         self.weight_sums += lik
+
+    def _prediction(self) -> dict:
+        """The odometry prediction the climb is pulled toward (`matcher.odom_prior_weight`).
+
+        Each particle's pose at the last processed scan (its newest tree node)
+        composed with the odometry since, and the motion model's std for that
+        increment: the mean and spread of the samples the climb starts from.
+        """
+        if self.config.matcher.odom_prior_weight <= 0.0:
+            return {}
+        delta = relative(self._odom_processed, self._odom_last)
+        pred = compose(self._node_pose[self.node_of], delta[None, :])
+        return {"prediction": pred, "prediction_std": self.motion.noise_std(delta)}
 
     def _maybe_resample(self) -> np.ndarray | None:
         """Resample if N_eff is low; returns the drawn ancestor indices, or None."""
