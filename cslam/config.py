@@ -8,7 +8,10 @@ Two profiles ship:
   linearUpdate 1.0, angularUpdate 0.5), one configuration for every such log,
   plus the recovery search (`cslam.recovery`, not in GMapping).
 - `turtlebot3`: the TurtleBot3 gmapping configuration (100 particles, 0.05 m,
-  maxUrange 3.0, linearUpdate 1.0, angularUpdate 0.2, minimumScore 50).
+  maxUrange 3.0, linearUpdate 1.0, angularUpdate 0.2, minimumScore 50), plus
+  the odometry prior in the climb (`matcher.odom_prior_weight` 4, not in
+  GMapping): with 3 m of usable range a corridor leaves the match flat along
+  its axis and GMapping's climb drifts there (EXPERIMENTS.md, loop closure).
 
 YAML layout (every section and key optional; unknown keys are refused)::
 
@@ -110,10 +113,14 @@ class MatcherConfig:
         proposal: "optimum" (the pose the matcher found, as the C++ GMapping does) or
             "gaussian" (sample from the Gaussian fitted to the likelihood around it).
         odom_prior_weight: weight of the odometry prediction in the climb's objective
-            (score - weight / 2 * Mahalanobis^2 under the motion model's noise); 0
-            (GMapping) climbs on the scan alone. Not in GMapping: like Cartographer's
-            scan matcher's translation / rotation delta costs, it keeps directions
-            the scan leaves unconstrained (a corridor's axis) on the odometry.
+            (score - weight / 2 * Mahalanobis^2 under the motion model's noise, made
+            robust beyond `odom_prior_kernel_std`); 0 (GMapping) climbs on the scan
+            alone. Not in GMapping: like Cartographer's scan matcher's translation /
+            rotation delta costs, it keeps directions the scan leaves unconstrained
+            (a corridor's axis) on the odometry.
+        odom_prior_kernel_std: scale k (in std) of the prior's Cauchy kernel: about
+            quadratic within k std, nearly flat far beyond, so a faulty odometry
+            step (wheel slip) does not pull the climb off the scan.
         odom_prior_min_std_m, odom_prior_min_std_rad: floors of the prediction's std
             (the motion model gives 0 when the robot stands still).
     """
@@ -133,6 +140,7 @@ class MatcherConfig:
     null_likelihood: float = -0.5
     proposal: str = "optimum"
     odom_prior_weight: float = 0.0
+    odom_prior_kernel_std: float = 3.0
     odom_prior_min_std_m: float = 0.01
     odom_prior_min_std_rad: float = 0.01
 
@@ -146,6 +154,7 @@ class MatcherConfig:
         _int_range("matcher.climb_full_levels", self.climb_full_levels, 0, self.iterations + 1)
         _non_negative("matcher.min_score", self.min_score)
         _non_negative("matcher.odom_prior_weight", self.odom_prior_weight)
+        _positive("matcher.odom_prior_kernel_std", self.odom_prior_kernel_std)
         _positive("matcher.odom_prior_min_std_m", self.odom_prior_min_std_m)
         _positive("matcher.odom_prior_min_std_rad", self.odom_prior_min_std_rad)
         if self.proposal not in ("optimum", "gaussian"):
@@ -275,7 +284,10 @@ PROFILES: dict[str, SlamConfig] = {
     "turtlebot3": SlamConfig(
         grid=GridConfig(initial_size_m=20.0),
         motion=MotionConfig(),
-        matcher=MatcherConfig(max_urange_m=3.0, min_score=50.0),
+        # Weight 4 chosen from {1, 4, 16} on loop seeds 0-4, checked on seeds 5-9 and
+        # the other worlds (EXPERIMENTS.md); the sick profile keeps 0: on aces it
+        # helped no seed overall (BENCHMARKS.md).
+        matcher=MatcherConfig(max_urange_m=3.0, min_score=50.0, odom_prior_weight=4.0),
         filter=FilterConfig(particles=100, linear_update=1.0, angular_update=0.2, temporal_update=0.5),
     ),
 }

@@ -233,11 +233,14 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _log_prior(x, y, th, prior):
-    """-0.5 * weight * Mahalanobis^2 of (x, y, th) from the odometry prediction.
+    """The odometry prediction's pull on pose (x, y, th), in score units (<= 0).
 
-    `prior` = (cx, cy, cth, cos cth, sin cth, w/var_x, w/var_y, w/var_th): the
-    prediction and the weighted inverse variances in its own frame (the motion
-    model's noise is independent along, across and in yaw).
+    `prior` = (cx, cy, cth, cos cth, sin cth, 1/var_x, 1/var_y, 1/var_th, weight,
+    k^2): the prediction and the inverse variances in its own frame (the motion
+    model's noise is independent along, across and in yaw). With m^2 the squared
+    Mahalanobis distance, the pull is -weight * k^2/2 * log(1 + m^2 / k^2) (Cauchy):
+    about -weight * m^2 / 2 within k std, and nearly flat far beyond, so an
+    odometry fault (a slipping wheel) many std off leaves the climb to the scan.
     """
     dx = x - prior[0]
     dy = y - prior[1]
@@ -245,7 +248,8 @@ def _log_prior(x, y, th, prior):
     ly = -prior[4] * dx + prior[3] * dy
     dth = th - prior[2]
     dth = (dth + np.pi) % (2.0 * np.pi) - np.pi
-    return -0.5 * (prior[5] * lx * lx + prior[6] * ly * ly + prior[7] * dth * dth)
+    m2 = prior[5] * lx * lx + prior[6] * ly * ly + prior[7] * dth * dth
+    return -0.5 * prior[8] * prior[9] * np.log1p(m2 / prior[9])
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -374,10 +378,13 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
         x, y, th = poses[p, 0], poses[p, 1], poses[p, 2]
         n_ev = 0
         if coarse:
+            # The coarse score sums fewer beams: the prior is scaled with it, keeping their balance.
+            prior_coarse = priors[p].copy()
+            prior_coarse[8] *= n_climb / n_full
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
                                                   lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l,
                                                   climb_step, lstep, astep, it_coarse, ev_pose, ev_lik, ev_score,
-                                                  ev_full, 0, use_cut, priors[p], use_prior)
+                                                  ev_full, 0, use_cut, prior_coarse, use_prior)
             for j in range(n_ev):
                 ev_lik[j] *= lik_scale
             if full_levels > 0:
@@ -522,9 +529,11 @@ class ScanMatcher:
                 likelihood, less work.
             prediction: (N, 3) each particle's odometry prediction (its pose at the last
                 processed scan composed with the odometry since); with
-                `odom_prior_weight` > 0 the climb maximises score - weight / 2 *
-                Mahalanobis^2 from it, so a direction the scan does not constrain (a
-                corridor's axis) follows the odometry instead of drifting.
+                `odom_prior_weight` > 0 the climb maximises score plus a robust
+                (Cauchy) pull toward it, about -weight / 2 * Mahalanobis^2 within
+                `odom_prior_kernel_std` std (`_log_prior`), so a direction the scan
+                does not constrain (a corridor's axis) follows the odometry instead
+                of drifting.
             prediction_std: (3,) std of the prediction along, across and in yaw (the
                 motion model's, floored by `odom_prior_min_std_m` / `_rad`).
         Returns:
@@ -540,7 +549,7 @@ class ScanMatcher:
         if fit is None:
             fit = c.proposal == "gaussian"
         use_prior = c.odom_prior_weight > 0.0 and prediction is not None
-        priors = np.zeros((n, 8))
+        priors = np.zeros((n, 10))
         if use_prior:
             pred = np.asarray(prediction, dtype=np.float64)
             std = np.maximum(np.asarray(prediction_std, dtype=np.float64),
@@ -548,7 +557,9 @@ class ScanMatcher:
             priors[:, :3] = pred
             priors[:, 3] = np.cos(pred[:, 2])
             priors[:, 4] = np.sin(pred[:, 2])
-            priors[:, 5:] = c.odom_prior_weight / std ** 2
+            priors[:, 5:8] = 1.0 / std ** 2
+            priors[:, 8] = c.odom_prior_weight
+            priors[:, 9] = c.odom_prior_kernel_std ** 2
         _match_all(grids.pool, grids.bits, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
                    grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
                    c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, step, climb_step, c.climb_full_levels,

@@ -29,9 +29,10 @@ def _corridor_map(n_particles):
     return g, scan
 
 
-def _match(weight, starts, prediction):
+def _match(weight, starts, prediction, kernel_std=3.0):
     g, (r, c, s) = _corridor_map(len(starts))
-    m = ScanMatcher(MatcherConfig(max_urange_m=3.0, sigma=0.002, odom_prior_weight=weight))
+    m = ScanMatcher(MatcherConfig(max_urange_m=3.0, sigma=0.002, odom_prior_weight=weight,
+                                  odom_prior_kernel_std=kernel_std))
     return m.match(g, starts, r, c, s, prediction=prediction, prediction_std=np.array([0.01, 0.01, 0.01]))
 
 
@@ -57,11 +58,14 @@ def test_prior_holds_the_axis_on_the_prediction(weight):
     assert res.score[0] == pytest.approx(plain.score[0], rel=0.02)
 
 
-def test_scan_evidence_beats_a_wrong_prediction_across_the_corridor():
-    # The prediction is 0.10 m off across (10 std): the walls still win at weight 1.
-    pred = TRUE + np.array([0.0, 0.10, 0.0])
-    res = _match(1.0, TRUE[None] + [0.0, 0.05, 0.0], pred[None])
-    assert abs(res.poses[0, 1] - TRUE[1]) < 0.02
+@pytest.mark.parametrize("kernel_std, wins", [(3.0, True), (1e6, False)])
+def test_a_faulty_prediction_many_std_off_does_not_drag_the_match(kernel_std, wins):
+    # The prediction is 0.25 m off across the corridor (25 std, a slipping wheel): the
+    # robust kernel leaves the walls to decide; a quadratic pull (kernel_std huge)
+    # would drag the pose off the walls.
+    pred = TRUE + np.array([0.0, 0.25, 0.0])
+    res = _match(4.0, TRUE[None] + [0.0, 0.05, 0.0], pred[None], kernel_std)
+    assert (abs(res.poses[0, 1] - TRUE[1]) < 0.02) == wins, res.poses[0] - TRUE
 
 
 def test_weight_zero_or_no_prediction_is_gmapping_bit_for_bit():
