@@ -16,6 +16,16 @@ improves, and stops after `iterations` halvings. A match whose score is below
 likelihood is kept so a Gaussian can be fitted around the optimum (the improved
 proposal of Grisetti 2007).
 
+Not in GMapping, optional (`odom_prior_weight` > 0; on in the turtlebot3 profile):
+the climb maximises the score plus a pull toward each particle's odometry
+prediction (a Cauchy kernel of the Mahalanobis distance under the motion model's
+noise: quadratic near the prediction, nearly flat far from it), as Cartographer's
+scan matcher weighs translation and rotation deltas. GMapping's score is soft
+(exp(-d^2 / 0.05): 0.998 at d = 1 cm), so a direction a scan leaves unconstrained,
+a corridor's axis within a 3 m usable range, is nearly flat and the climb drifts
+along it; the prior holds it on the odometry. The reported score and likelihood
+stay the scan's own; the Gaussian fit is of the likelihood alone.
+
 Speed (measured, see BENCHMARKS.md; the profile showed this file at ~90 % of a
 600-particle update, the window's dependent loads of every cell's counts from L2
 and its branches on them the main part): the window test reads the grid's cell

@@ -35,20 +35,29 @@ def room_log():
                                odom_scale_err=0.03, odom_yaw_drift_rad_per_m=0.02)
 
 
-def _run(spec, log, seed, particles=30, n=None, resample_threshold=0.5):
+def _run(spec, log, seed, particles=30, n=None, resample_threshold=0.5, odom_prior_weight=None):
     t, true, odom, ranges = log
     n = len(t) if n is None else n
     cfg = get_profile("turtlebot3").with_particles(particles)
     cfg = replace(cfg, filter=replace(cfg.filter, resample_threshold=resample_threshold))
+    if odom_prior_weight is not None:
+        cfg = replace(cfg, matcher=replace(cfg.matcher, odom_prior_weight=odom_prior_weight))
     f = Rbpf(spec, cfg, seed, initial_pose=true[0])
     flags = [f.update(odom[k], ranges[k], t[k]) for k in range(n)]
     return f, np.array(flags)
 
 
-def test_synthetic_room_trajectory_and_map_error(room_log):
+# The room log's odometry is poor on purpose (3 % scale error, 0.02 rad/m yaw drift).
+# GMapping's climb (odom_prior_weight 0), measured at seed 0: ATE 0.065 m, map 0.040 m
+# mean, 0.075 m p95. The shipped profile's odometry prior trusts the odometry at the
+# cm level per step, and this odometry does not deserve it: ATE 0.063 m, map 0.045 m
+# mean, 0.125 m p95 (seeds 1, 2: 0.060 / 0.084 m ATE, 0.047 / 0.057 m mean); the
+# simulated robots' odometry (~1 %) is where the prior pays (EXPERIMENTS.md).
+@pytest.mark.parametrize("prior_weight, max_ate, max_mean, max_p95", [(0.0, 0.08, 0.05, 0.1), (None, 0.08, 0.06, 0.15)])
+def test_synthetic_room_trajectory_and_map_error(room_log, prior_weight, max_ate, max_mean, max_p95):
     spec, log = room_log
     t, true, odom, ranges = log
-    f, flags = _run(spec, log, seed=0, particles=20)
+    f, flags = _run(spec, log, seed=0, particles=20, odom_prior_weight=prior_weight)
     assert flags[0] and 0 < flags.sum() < len(flags)
     idx, _, poses_k = f.trajectory_of(f.best_particle)
     assert np.array_equal(idx, np.nonzero(flags)[0])  # one node per processed reading
@@ -59,14 +68,13 @@ def test_synthetic_room_trajectory_and_map_error(room_log):
     poses = poses_at_readings(odom_w, idx, poses_k, t)
     ate = np.sqrt(np.mean(np.sum((poses[:, :2] - true[:, :2]) ** 2, 1)))
     ate_odom = np.sqrt(np.mean(np.sum((odom_w[:, :2] - true[:, :2]) ** 2, 1)))
-    # Measured (20 particles, seed 0, shipped turtlebot3 profile): ATE 0.065 m against
-    # 0.73 m for odometry alone; map 0.040 m mean, 0.075 m 95th percentile.
-    assert ate < 0.08, ate
+    # Odometry alone: ATE 0.73 m.
+    assert ate < max_ate, ate
     assert ate < 0.15 * ate_odom, (ate, ate_odom)
     occ = f.best_map().occupied_points()
     d = _seg_distance(occ, room_segments(*ROOM))
     assert occ.shape[0] > 300
-    assert d.mean() < 0.05 and np.percentile(d, 95) < 0.1, (d.mean(), np.percentile(d, 95))
+    assert d.mean() < max_mean and np.percentile(d, 95) < max_p95, (d.mean(), np.percentile(d, 95))
 
 
 def test_same_seed_same_result_other_seed_differs(room_log):
@@ -105,7 +113,9 @@ def test_resampling_shares_maps_instead_of_copying():
     log = synthetic_log(spec, room_segments(*room), square_route(*room, margin_m=1.5), np.random.default_rng(2),
                         step_m=0.1, range_std_m=0.01)
     # Threshold 1.0: resample at every processed scan, the worst case for map copies.
-    f, _ = _run(spec, log, seed=0, particles=20, resample_threshold=1.0)
+    # GMapping's climb: its particles collapse onto few ancestors, the case measured
+    # below (with the odometry prior more ancestors survive: 716 tiles, still shared).
+    f, _ = _run(spec, log, seed=0, particles=20, resample_threshold=1.0, odom_prior_weight=0.0)
     assert f.n_resamples >= 20
     tiles_per_map = (f.grids.tables >= 0).sum(axis=(1, 2))
     assert tiles_per_map.min() >= 50
@@ -188,7 +198,9 @@ def test_yaml_overrides_and_rejects(tmp_path):
 def test_gaussian_proposal_tracks_the_robot(room_log):
     spec, (t, true, odom, ranges) = room_log
     cfg = get_profile("turtlebot3").with_particles(10)
-    cfg = replace(cfg, matcher=replace(cfg.matcher, proposal="gaussian"))
+    # Grisetti 2007's proposal on its own: the Gaussian is fitted to the scan likelihood,
+    # not to the odometry prior (which would pull the optimum, not the fit).
+    cfg = replace(cfg, matcher=replace(cfg.matcher, proposal="gaussian", odom_prior_weight=0.0))
     f = Rbpf(spec, cfg, 0, initial_pose=true[0])
     for k in range(150):
         f.update(odom[k], ranges[k], t[k])
@@ -213,3 +225,27 @@ def test_tracing_once_per_ancestor_gives_the_maps_of_tracing_every_copy(room_log
     for p in range(f.n):
         np.testing.assert_array_equal(ref.grids.channels(p), f.grids.channels(p))
     assert f.grids.unique_tiles() < ref.grids.unique_tiles()  # and fewer tiles held
+
+
+def test_odometry_prediction_is_the_last_processed_pose_moved_by_the_odometry_since(room_log):
+    spec, (t, true, odom, ranges) = room_log
+    cfg = get_profile("turtlebot3").with_particles(8)
+    assert cfg.matcher.odom_prior_weight > 0  # the shipped profile pulls toward it
+    f = Rbpf(spec, cfg, 0, initial_pose=true[0])
+    k = 0
+    while f.n_processed < 4:
+        f.update(odom[k], ranges[k], t[k])
+        k += 1
+    processed_at = k - 1
+    # One more reading, stamped so soon after that no update threshold is reached.
+    assert not f.update(odom[k], ranges[k], t[processed_at] + 0.01)
+    from cslam.motion import compose, relative
+
+    pred = f._prediction()
+    last = np.array([f.trajectory_of(p)[2][-1] for p in range(8)])
+    expected = compose(last, relative(odom[processed_at], odom[k])[None, :])
+    assert np.allclose(pred["prediction"], expected, atol=1e-12)
+    assert np.allclose(pred["prediction_std"], f.motion.noise_std(relative(odom[processed_at], odom[k])))
+    # Off (GMapping): no prediction is handed to the matcher at all.
+    off = Rbpf(spec, replace(cfg, matcher=replace(cfg.matcher, odom_prior_weight=0.0)), 0, initial_pose=true[0])
+    assert off._prediction() == {}
