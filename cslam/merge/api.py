@@ -268,6 +268,10 @@ def _judge(
                 return promoted
         return reject(f"{NO_OVERLAP}: ambiguous, a different alignment scores {runner_up / best_v.rank:.2f} of the best")
     rivals = _rivals(best_t, best_v, ctx.occ_a, ctx.occ_pts_b, ctx.verifier, ctx.rival_refiner, ctx.res_m, ctx.searched)
+    if may_promote:
+        stronger = _stronger_rival(ctx, best_v, rivals)
+        if stronger is not None:
+            return _judge(ctx, *stronger, [(best_v, best_t)] + others, may_promote=False)
     close = [(v, t) for v, t in rivals if _too_close(v, best_v)]
     if close:
         if may_promote:
@@ -299,6 +303,32 @@ def _promote(
     t_ref, _ = ctx.refiner.refine(t)
     new_v, new_t = _polish(ctx, ctx.verifier.check(t_ref), t_ref)
     return _judge(ctx, new_v, new_t, [(best_v, best_t)] + others, may_promote=False)
+
+
+def _stronger_rival(
+    ctx: _Context,
+    best_v: verify.Verification,
+    rivals: list[tuple[verify.Verification, np.ndarray]],
+) -> tuple[verify.Verification, np.ndarray] | None:
+    """A rival that, refined as fully as a winner, is the better merge: it passes,
+    outranks the winner, and the winner disagrees at a clearly higher rate.
+
+    Rivals get only a cheap refinement, so one near the truth can look worse
+    than a wrong winner: in a nearly symmetric world (the `loop` ring turned by
+    180 deg) the alias can win the search while the truth, found as its turned
+    rival, stops short of converging. Returns the best such rival, or None.
+    """
+    best = None
+    for v, t in rivals:
+        if v.rank < _RIVAL_RANK_RATIO * best_v.rank:
+            continue  # full refinement would not lift it past the winner
+        t_ref, _ = ctx.refiner.refine(t)
+        v_ref, t_ref = _polish(ctx, ctx.verifier.check(t_ref), t_ref)
+        if (v_ref.passes() and not v_ref.contact_only and v_ref.rank > best_v.rank
+                and verify.clearly_more_disagreement(best_v, v_ref, _RIVAL_SIGNIFICANCE)
+                and (best is None or v_ref.rank > best[0].rank)):
+            best = (v_ref, t_ref)
+    return best
 
 
 def _rivals(
