@@ -243,6 +243,7 @@ def rival_hypotheses(
     min_shift_m: float = 0.3,
     max_shift_m: float = 3.0,
     peaks_per_side: int = 2,
+    turn_reach_m: float = 0.45,
 ) -> list[np.ndarray]:
     """Explicit rivals of an alignment, where repetitive structure would hide them.
 
@@ -261,6 +262,8 @@ def rival_hypotheses(
         step_m: slide step (a refinement recovers half a step).
         peaks_per_side: best slides kept per axis and side, at least
             `min_shift_m` apart (a ring repeats at more than one period).
+        turn_reach_m: each turn is also tried shifted by up to this much in x and
+            y (in `step_m` steps), and its best-scoring placement is kept.
 
     Returns:
         Unrefined rival transforms (up to 2 x peaks_per_side per axis, then 3 turns).
@@ -280,8 +283,14 @@ def rival_hypotheses(
                 out.append(cands[k])
                 scores[np.abs(shifts - shifts[k]) < min_shift_m] = -np.inf
     pivot = np.asarray(pivot_xy, dtype=np.float64)
+    # The symmetry centre of a ring is where the walls say, not exactly at B's wall
+    # centroid: each turn takes the best offset on a small grid around it (within a
+    # refinement's reach of its true place, which a 1.3 m corridor's walls need).
+    r = np.arange(-turn_reach_m, turn_reach_m + 1e-9, step_m)
+    offsets = np.stack(np.meshgrid(r, r), axis=-1).reshape(-1, 2)
     for k in (1, 2, 3):
         yaw = k * np.pi / 2
-        turn = np.array([*(pivot - tf.rot(yaw) @ pivot), yaw])
-        out.append(tf.compose(turn, best_t))
+        turn = tf.compose(np.array([*(pivot - tf.rot(yaw) @ pivot), yaw]), best_t)
+        cands = [turn + np.array([dx, dy, 0.0]) for dx, dy in offsets]
+        out.append(cands[int(np.argmax([score(c) for c in cands]))])
     return out

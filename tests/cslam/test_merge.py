@@ -439,8 +439,26 @@ def test_rival_hypotheses_find_the_best_slide_and_the_turns():
     rivals = rival_hypotheses(best, pivot, [0.0, np.pi / 2], score, 0.05, 0.3, 3.0, peaks_per_side=1)
     assert len(rivals) == 4 + 3
     assert min(np.hypot(*(r[:2] - target[:2])) for r in rivals[:4]) < 1e-9
+    p_b = tf.apply(tf.invert(best), pivot)
     for k, turned in enumerate(rivals[4:], start=1):
         assert tf.wrap_angle(turned[2] - best[2] - k * np.pi / 2) == pytest.approx(0.0, abs=1e-9)
-        # a turn about the pivot leaves the point of B that lands on the pivot in place
-        p_b = tf.apply(tf.invert(best), pivot)
-        np.testing.assert_allclose(tf.apply(turned, p_b), pivot, atol=1e-9)
+        # a turn about the pivot leaves the point of B that lands on the pivot in
+        # place, up to the best offset within 0.45 m (here: toward `target`)
+        plain = tf.compose(np.array([*(pivot - tf.rot(k * np.pi / 2) @ pivot), k * np.pi / 2]), best)
+        offset = turned[:2] - plain[:2]
+        assert np.all(np.abs(offset) <= 0.45 + 1e-9) and score(turned) >= score(plain)
+        np.testing.assert_allclose(tf.apply(turned, p_b), pivot + offset, atol=1e-9)
+
+
+def test_turned_rivals_take_the_best_placement_near_the_pivot():
+    # A ring's symmetry centre is not exactly B's wall centroid: the turn is placed
+    # where the score peaks, within reach of the pivot.
+    from cslam.merge.search import rival_hypotheses
+
+    best = np.array([1.0, 2.0, 0.3])
+    pivot = np.array([4.0, -1.0])
+    plain = tf.compose(np.array([*(pivot - tf.rot(np.pi) @ pivot), np.pi]), best)
+    peak = plain + np.array([0.3, -0.2, 0.0])
+    score = lambda t: -float(np.hypot(*(t[:2] - peak[:2]))) if abs(tf.wrap_angle(t[2] - peak[2])) < 0.1 else -99.0
+    turned = rival_hypotheses(best, pivot, [], score, 0.05, 0.3, 3.0)[1]  # the 180 deg turn
+    assert np.hypot(*(turned[:2] - peak[:2])) < 0.05 / 2 + 1e-9
