@@ -284,9 +284,11 @@ PROFILES: dict[str, SlamConfig] = {
     "turtlebot3": SlamConfig(
         grid=GridConfig(initial_size_m=20.0),
         motion=MotionConfig(),
-        # Weight 4 chosen from {1, 4, 16} on loop seeds 0-4, checked on seeds 5-9 and
-        # the other worlds (EXPERIMENTS.md); the sick profile keeps 0: on aces it
-        # helped no seed overall (BENCHMARKS.md).
+        # Weight 4 and the default 3-std kernel, chosen from weights {1, 2, 4, 8, 16} x
+        # kernels {2, 3, 4} on tuning runs (loop seeds 0-4, the wheel-slip and
+        # synthetic-room cases), checked on loop seeds 5-9 and the other worlds
+        # (EXPERIMENTS.md); the sick profile keeps 0: on aces it helped no seed
+        # overall (BENCHMARKS.md).
         matcher=MatcherConfig(max_urange_m=3.0, min_score=50.0, odom_prior_weight=4.0),
         filter=FilterConfig(particles=100, linear_update=1.0, angular_update=0.2, temporal_update=0.5),
     ),
