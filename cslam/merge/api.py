@@ -222,6 +222,12 @@ def _polish(ctx: _Context, v: verify.Verification, t: np.ndarray) -> tuple[verif
     return (v_fine, t_fine) if v_fine.rank >= v.rank * 0.98 else (v, t)
 
 
+def _refined_as_winner(ctx: _Context, t: np.ndarray) -> tuple[verify.Verification, np.ndarray]:
+    """A hypothesis refined (full ICP) and polished as a winner is, with its full check."""
+    t_ref, _ = ctx.refiner.refine(t)
+    return _polish(ctx, ctx.verifier.check(t_ref), t_ref)
+
+
 def _judge(
     ctx: _Context,
     best_v: verify.Verification,
@@ -300,9 +306,7 @@ def _promote(
     if not better:
         return None
     _v, t = max(better, key=lambda vt: vt[0].rank)
-    t_ref, _ = ctx.refiner.refine(t)
-    new_v, new_t = _polish(ctx, ctx.verifier.check(t_ref), t_ref)
-    return _judge(ctx, new_v, new_t, [(best_v, best_t)] + others, may_promote=False)
+    return _judge(ctx, *_refined_as_winner(ctx, t), [(best_v, best_t)] + others, may_promote=False)
 
 
 def _stronger_rival(
@@ -322,8 +326,7 @@ def _stronger_rival(
     for v, t in rivals:
         if v.rank < _RIVAL_RANK_RATIO * best_v.rank:
             continue  # full refinement would not lift it past the winner
-        t_ref, _ = ctx.refiner.refine(t)
-        v_ref, t_ref = _polish(ctx, ctx.verifier.check(t_ref), t_ref)
+        v_ref, t_ref = _refined_as_winner(ctx, t)
         if (v_ref.passes() and not v_ref.contact_only and v_ref.rank > best_v.rank
                 and verify.clearly_more_disagreement(best_v, v_ref, _RIVAL_SIGNIFICANCE)
                 and (best is None or v_ref.rank > best[0].rank)):
