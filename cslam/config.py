@@ -13,6 +13,11 @@ Two profiles ship:
   GMapping): with 3 m of usable range a corridor leaves the match flat along
   its axis and GMapping's climb drifts there (EXPERIMENTS.md, loop closure).
 
+Both cap the particle count in GMapping's weight gain 1 / (ogain * N) at 30
+(`filter.gain_particle_cap`, not in GMapping): from 30 particles up the weights
+are tempered as GMapping's default filter tempers them, so a 300- or
+600-particle filter keeps resampling.
+
 YAML layout (every section and key optional; unknown keys are refused)::
 
     profile: sick          # base profile the rest overrides
@@ -175,6 +180,12 @@ class FilterConfig:
             serial line is stamped after the transfer); the odometry pose used for
             a scan is interpolated at t - laser_lag_s between the reading before
             and this one. 0: the odometry given with the reading is used as is.
+        gain_particle_cap: the particle count in GMapping's weight gain
+            1 / (ogain * N) stops growing here (0: no cap, GMapping). The gain
+            tempers the likelihood for beams that are not independent; tied to N,
+            it flattens the weights of a large filter until N_eff never falls and
+            nothing is resampled (loop world, 600 particles: 0 resamplings in 268
+            scans; EXPERIMENTS.md).
     """
 
     particles: int = 30
@@ -183,9 +194,11 @@ class FilterConfig:
     angular_update: float = 0.5
     temporal_update: float = -1.0
     laser_lag_s: float = 0.0
+    gain_particle_cap: int = 0
 
     def validate(self) -> None:
         _non_negative("filter.laser_lag_s", self.laser_lag_s)
+        _int_range("filter.gain_particle_cap", self.gain_particle_cap, 0, 100_000)
         _int_range("filter.particles", self.particles, 1, 100_000)
         _in_range("filter.resample_threshold", self.resample_threshold, 0.0, 1.0)
         _non_negative("filter.linear_update", self.linear_update)
@@ -276,7 +289,7 @@ PROFILES: dict[str, SlamConfig] = {
         grid=GridConfig(initial_size_m=40.0),
         motion=MotionConfig(),
         matcher=MatcherConfig(max_urange_m=80.0),
-        filter=FilterConfig(particles=30, linear_update=1.0, angular_update=0.5),
+        filter=FilterConfig(particles=30, linear_update=1.0, angular_update=0.5, gain_particle_cap=30),
         # Not in GMapping: a wide search when the best match is poor (fr079's fast
         # turns); aces' scans all clear 0.55, and a search is taken only on a clear gain.
         recovery=RecoveryConfig(min_fraction=0.6),
@@ -290,7 +303,10 @@ PROFILES: dict[str, SlamConfig] = {
         # (EXPERIMENTS.md); the sick profile keeps 0: on aces it helped no seed
         # overall (BENCHMARKS.md).
         matcher=MatcherConfig(max_urange_m=3.0, min_score=50.0, odom_prior_weight=4.0),
-        filter=FilterConfig(particles=100, linear_update=1.0, angular_update=0.2, temporal_update=0.5),
+        # gain_particle_cap 30: the weight tempering GMapping was tuned with (its 30
+        # particles); uncapped, 300 and 600 particles stop resampling (EXPERIMENTS.md).
+        filter=FilterConfig(particles=100, linear_update=1.0, angular_update=0.2, temporal_update=0.5,
+                            gain_particle_cap=30),
     ),
 }
 

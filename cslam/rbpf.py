@@ -11,7 +11,8 @@ One update per laser reading (Grisetti, Stachniss, Burgard 2007; OpenSLAM GMappi
    grows by the observation log-likelihood at its pose; when the match of the
    lead particle (the one that would carry the most weight after this scan) is
    poor, a wider search (`cslam.recovery`) runs first;
-3. weights are normalised with GMapping's smoothing gain 1 / (ogain * N); when
+3. weights are normalised with GMapping's smoothing gain 1 / (ogain * N) (N
+   capped at `filter.gain_particle_cap` where set); when
    N_eff < resample_threshold * N the particles are drawn again (low variance) and
    the weights reset;
 4. the scan is integrated into every surviving particle's map (right after a
@@ -233,8 +234,7 @@ class Rbpf:
 
     def _maybe_resample(self) -> np.ndarray | None:
         """Resample if N_eff is low; returns the drawn ancestor indices, or None."""
-        gain = 1.0 / (self.config.matcher.ogain * self.n)
-        w = normalize_log_weights(self.log_weights, gain)
+        w = normalize_log_weights(self.log_weights, self.weight_gain)
         self.last_neff = neff(w)
         if self.last_neff < self.config.filter.resample_threshold * self.n:
             idx = low_variance_resample(w, self.rng)
@@ -355,7 +355,14 @@ class Rbpf:
 
     def weights(self) -> np.ndarray:
         """Normalised (smoothed) weights of the particles."""
-        return normalize_log_weights(self.log_weights, 1.0 / (self.config.matcher.ogain * self.n))
+        return normalize_log_weights(self.log_weights, self.weight_gain)
+
+    @property
+    def weight_gain(self) -> float:
+        """GMapping's smoothing gain 1 / (ogain * N), N capped at `filter.gain_particle_cap`."""
+        cap = self.config.filter.gain_particle_cap
+        n = min(self.n, cap) if cap > 0 else self.n
+        return 1.0 / (self.config.matcher.ogain * n)
 
     def pose(self) -> np.ndarray:
         """Current pose of the best particle (3,)."""

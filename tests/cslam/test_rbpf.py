@@ -173,6 +173,7 @@ def test_profiles_carry_the_shipped_values():
     assert (sick.motion.srr, sick.motion.srt, sick.motion.str, sick.motion.stt) == (0.1, 0.2, 0.1, 0.2)
     for cfg in PROFILES.values():
         assert isinstance(cfg.validate(), SlamConfig)
+        assert cfg.filter.gain_particle_cap == 30
 
 
 def test_yaml_overrides_and_rejects(tmp_path):
@@ -249,3 +250,33 @@ def test_odometry_prediction_is_the_last_processed_pose_moved_by_the_odometry_si
     # Off (GMapping): no prediction is handed to the matcher at all.
     off = Rbpf(spec, replace(cfg, matcher=replace(cfg.matcher, odom_prior_weight=0.0)), 0, initial_pose=true[0])
     assert off._prediction() == {}
+
+
+def test_gain_particle_cap_keeps_a_large_filter_resampling(room_log):
+    # GMapping's gain 1 / (ogain * N) flattens a large filter's weights until N_eff
+    # never falls below the threshold: nothing is resampled and the particles become
+    # independent dead-reckoning chains (loop world, 600 particles: 0 resamplings in
+    # 268 scans). Capping N in the gain keeps the tempering of the cap's filter size.
+    spec, (t, true, odom, ranges) = room_log
+
+    def run(particles, cap):
+        cfg = get_profile("turtlebot3").with_particles(particles)
+        cfg = replace(cfg, filter=replace(cfg.filter, gain_particle_cap=cap))
+        f = Rbpf(spec, cfg, 0, initial_pose=true[0])
+        for k in range(200):
+            f.update(odom[k], ranges[k], t[k])
+        return f
+
+    plain, capped = run(120, 0), run(120, 12)
+    ogain = plain.config.matcher.ogain
+    assert plain.weight_gain == pytest.approx(1.0 / (ogain * 120))
+    assert capped.weight_gain == pytest.approx(1.0 / (ogain * 12))
+    assert run(5, 12).weight_gain == pytest.approx(1.0 / (ogain * 5))  # below the cap: GMapping's gain
+    assert plain.n_processed == capped.n_processed == 68
+    # Measured: 0 resamplings without the cap, 4 with it (a 12-particle filter: 2).
+    assert plain.n_resamples == 0
+    assert capped.n_resamples >= 2
+    w = capped.weights()
+    assert np.all(np.isfinite(w)) and w.sum() == pytest.approx(1.0)
+    with pytest.raises(InputError, match=r"filter\.gain_particle_cap"):
+        config_from_dict({"filter": {"gain_particle_cap": -1}})
