@@ -213,6 +213,9 @@ class _Context:
     occ_pts_b: np.ndarray
     res_m: float
     searched: list[np.ndarray]
+    # full refinements by starting transform: a rival tried as a stronger one
+    # may be promoted next, and refining it again would give the same result
+    refined_as_winner: dict[bytes, tuple[verify.Verification, np.ndarray]] = field(default_factory=dict)
 
 
 def _polish(ctx: _Context, v: verify.Verification, t: np.ndarray) -> tuple[verify.Verification, np.ndarray]:
@@ -224,8 +227,11 @@ def _polish(ctx: _Context, v: verify.Verification, t: np.ndarray) -> tuple[verif
 
 def _refined_as_winner(ctx: _Context, t: np.ndarray) -> tuple[verify.Verification, np.ndarray]:
     """A hypothesis refined (full ICP) and polished as a winner is, with its full check."""
-    t_ref, _ = ctx.refiner.refine(t)
-    return _polish(ctx, ctx.verifier.check(t_ref), t_ref)
+    key = np.asarray(t, dtype=np.float64).tobytes()
+    if key not in ctx.refined_as_winner:
+        t_ref, _ = ctx.refiner.refine(t)
+        ctx.refined_as_winner[key] = _polish(ctx, ctx.verifier.check(t_ref), t_ref)
+    return ctx.refined_as_winner[key]
 
 
 def _judge(
@@ -352,9 +358,18 @@ def _rivals(
     pivot = tf.apply(best_t, centroid_b)
     index_floor = verify.MIN_ACCEPTANCE - 4 * _RIVAL_INDEX_MARGIN  # the cheap score is noisier
 
+    cheap: dict[bytes, verify.Verification] = {}
+
+    def cheap_check(t: np.ndarray) -> verify.Verification:
+        # the search scores the rivals it returns, and the prefilter below needs them again
+        key = np.asarray(t, dtype=np.float64).tobytes()
+        if key not in cheap:
+            cheap[key] = verifier.check(t, stride=_RIVAL_STRIDE)
+        return cheap[key]
+
     def cheap_score(t: np.ndarray) -> float:
         # look first for the rivals _too_close would count: index near acceptance
-        v = verifier.check(t, stride=_RIVAL_STRIDE)
+        v = cheap_check(t)
         return v.rank if v.acceptance_index >= index_floor else 1e-3 * v.rank
 
     cands = search.rival_hypotheses(
@@ -364,7 +379,7 @@ def _rivals(
     cands += _distinct(searched, [best_t], centroid_b, _RIVAL_SEARCHED)
     out: list[tuple[verify.Verification, np.ndarray]] = []
     for t in cands:
-        if verifier.check(t, stride=_RIVAL_STRIDE).rank < _RIVAL_PREFILTER * best_v.rank:
+        if cheap_check(t).rank < _RIVAL_PREFILTER * best_v.rank:
             continue  # refinement would not lift it to a contender; skipping it halves the time
         t_ref, _ = refiner.refine(t, iters=_RIVAL_ICP_ITERS, passes=1)
         rot_d, trans_d = tf.error(t_ref, best_t, centroid_b)
