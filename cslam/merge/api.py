@@ -9,7 +9,9 @@ axes or turned by 90/180/270 deg, refined), which repetitive structure makes.
 A contender that disagrees with A at a clearly higher rate than the winner
 (`verify.clearly_more_disagreement`) is told apart by the maps and does not
 count; one against which the winner disagrees clearly more is promoted to
-winner and judged in turn (once).
+winner and judged in turn (once). Last, an alignment under which an obstacle of
+one map stands in the other's free space, away from its walls, is refused
+(`contradiction`): that is a look-alike place, which the counts above cannot see.
 Method "mexplore": m-explore's estimator and its own confidence rule.
 Either way a rejected pair reports "no reliable overlap yet" and fuses nothing.
 """
@@ -23,7 +25,7 @@ import numpy as np
 
 from cslam.errors import InputError
 from cslam.maps import OccupancyMap
-from cslam.merge import features, fuse, mexplore, ransac, render, search, verify
+from cslam.merge import contradiction, features, fuse, mexplore, ransac, render, search, verify
 from cslam.merge import transform as tf
 from cslam.merge.refine import IcpRefiner, surface_normals
 from cslam.merge.resample import resample
@@ -189,6 +191,7 @@ def merge_pair(
         occ_pts_b=occ_pts_b,
         res_m=grid_a.resolution_m,
         searched=[t for _, t in scored],
+        contradiction=contradiction.ContradictionCheck(grid_a, grid_b),
     )
     refined = []
     for v0, t in scored[:_REFINE_TOP]:
@@ -213,6 +216,7 @@ class _Context:
     occ_pts_b: np.ndarray
     res_m: float
     searched: list[np.ndarray]
+    contradiction: contradiction.ContradictionCheck
     # full refinements by starting transform: a rival tried as a stronger one
     # may be promoted next, and refining it again would give the same result
     refined_as_winner: dict[bytes, tuple[verify.Verification, np.ndarray]] = field(default_factory=dict)
@@ -294,6 +298,14 @@ def _judge(
         return reject(
             f"{NO_OVERLAP}: ambiguous, repetitive structure: a slid or turned alignment scores "
             f"{rival_v.rank / best_v.rank:.2f} of the best (acceptance index {rival_v.acceptance_index:.3f})"
+        )
+    # last, as it looks at the one transform about to be accepted: a look-alike
+    # place passes every count above and fails here (`contradiction`)
+    contradicted_m = ctx.contradiction.largest_m(best_t)
+    if contradicted_m >= contradiction.MAX_CONTRADICTED_M:
+        return reject(
+            f"{NO_OVERLAP}: an obstacle with {contradicted_m:.2f} m of surface in one map stands in "
+            f"the other's free space (a look-alike place, or the place changed)"
         )
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
 

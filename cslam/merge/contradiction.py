@@ -1,0 +1,94 @@
+"""Obstacles one map saw and the other saw through: the look-alike-room check.
+
+The acceptance index counts agreeing and disagreeing cells over the whole
+overlap, so it cannot see *where* the disagreement is. Under a true alignment
+two maps disagree in scattered cells next to walls (a wall a cell off, a
+doubled wall, sensor noise). Laid onto a look-alike place instead (two rooms
+built to one plan, with other furniture), they agree on the copied walls
+and disagree in whole objects: B's cupboard stands where A's robot drove and
+saw free floor, far from any wall of A. Two such rooms score an index of
+0.98, as high as a true merge, and the index cannot tell them apart.
+
+This check measures that: B's occupied cells moved into A that land in A's
+free space farther than `FAR_M` from every occupied cell of A, grouped into
+8-connected clusters (cells up to two apart join), and the same from A into
+B. The largest cluster's size, in metres of obstacle surface (cells times the
+resolution), is the figure; a merge whose largest contradicted obstacle is
+`MAX_CONTRADICTED_M` or more is refused.
+
+Thresholds (fixed on measured maps, see BENCHMARKS.md "The `office` twin
+rooms"): true merges of RBPF maps from simulation reach 0.8 m (16 cells), of
+the synthetic and world-raster sets 0.15 m; the office twin-room aliases of
+`cslam run` reach 3.6-4.5 m. A person walking past one robot and not the other
+leaves a trace of a few cells, each leg a cluster of its own.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from cslam.maps import OccupancyMap
+from cslam.merge import render
+from cslam.merge import transform as tf
+
+FAR_M = 0.3
+MAX_CONTRADICTED_M = 1.5
+_JOIN = np.ones((3, 3), np.uint8)  # cells two apart (one unseen between) are one obstacle
+
+
+class _Side:
+    """One map's occupied points, free mask and distance to its nearest wall."""
+
+    def __init__(self, grid: OccupancyMap) -> None:
+        occ, free = render.masks(grid)
+        self.grid = grid
+        self.free = free
+        # distance (m) from each cell to the nearest occupied cell; far from any
+        # wall when the map has none
+        self.dist_m = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * grid.resolution_m
+        self.occ_pts = render.points_of(occ, grid)
+
+
+class ContradictionCheck:
+    """Prepares both maps on first use (most pairs are refused before it is
+    needed); `largest_m(t)` scores one transform (B -> A)."""
+
+    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, far_m: float = FAR_M) -> None:
+        if abs(grid_a.resolution_m - grid_b.resolution_m) > 1e-9 * grid_a.resolution_m:
+            raise ValueError("ContradictionCheck: maps must share one resolution (resample first)")
+        self._grids = (grid_a, grid_b)
+        self._sides: tuple[_Side, _Side] | None = None
+        self._far_m = float(far_m)
+
+    def largest_m(self, t: np.ndarray) -> float:
+        """Surface (m) of the largest obstacle of either map lying in the other's
+        free space, farther than `far_m` from the other's walls, under `t`."""
+        if self._sides is None:
+            self._sides = (_Side(self._grids[0]), _Side(self._grids[1]))
+        a, b = self._sides
+        t = np.asarray(t, dtype=np.float64)
+        return max(self._one_way(b, a, t), self._one_way(a, b, tf.invert(t)))
+
+    def _one_way(self, src: _Side, dst: _Side, t: np.ndarray) -> float:
+        """Largest cluster of `src`'s walls moved by `t` into `dst`'s far free space."""
+        if src.occ_pts.shape[0] == 0:
+            return 0.0
+        q = tf.apply(t, src.occ_pts)
+        res = dst.grid.resolution_m
+        ix = np.floor((q[:, 0] - dst.grid.origin_xy[0]) / res).astype(np.int64)
+        iy = np.floor((q[:, 1] - dst.grid.origin_xy[1]) / res).astype(np.int64)
+        ny, nx = dst.free.shape
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        ix, iy = ix[inside], iy[inside]
+        seen_through = dst.free[iy, ix] & (dst.dist_m[iy, ix] > self._far_m)
+        if not seen_through.any():
+            return 0.0
+        ix, iy = ix[seen_through], iy[seen_through]
+        # cluster in a window around the hits only: the map can be large
+        x0, y0 = int(ix.min()), int(iy.min())
+        mask = np.zeros((int(iy.max()) - y0 + 3, int(ix.max()) - x0 + 3), np.uint8)
+        mask[iy - y0 + 1, ix - x0 + 1] = 1
+        n, labels = cv2.connectedComponents(cv2.dilate(mask, _JOIN), connectivity=8)
+        counts = np.bincount(labels[mask.astype(bool)], minlength=n)[1:]
+        return float(counts.max()) * res

@@ -1,0 +1,92 @@
+"""Map merging: an obstacle one map saw and the other saw through refuses the merge.
+
+Look-alike rooms (one plan, other furniture) agree on every copied wall and
+score an acceptance index as high as a true merge; only where they disagree
+tells them apart: in whole objects standing in the other map's free space.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cslam.io.mapserver import load_map
+from cslam.maps import OccupancyMap
+from cslam.merge import api, contradiction
+from cslam.merge import transform as tf
+
+RES = 0.05
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def _room(box_at: tuple[int, int] | None = None) -> OccupancyMap:
+    """A 5 m x 4 m room seen from inside, optionally with a 0.5 m box at cell (row, col)."""
+    lo = np.zeros((90, 110), np.float32)
+    lo[5:85, 5:105] = -2.0
+    lo[5:7, 5:105] = lo[83:85, 5:105] = 3.0
+    lo[5:85, 5:7] = lo[5:85, 103:105] = 3.0
+    if box_at is not None:
+        r, c = box_at
+        lo[r:r + 10, c:c + 10] = 3.0
+    return OccupancyMap(lo, RES, (0.0, 0.0))
+
+
+def test_identical_maps_contradict_nowhere():
+    check = contradiction.ContradictionCheck(_room(), _room())
+    assert check.largest_m(np.zeros(3)) == 0.0
+
+
+@pytest.mark.parametrize("b_has_box", [True, False])
+def test_a_box_in_the_others_free_space_is_measured_either_way(b_has_box):
+    # the box is in the room's middle, far from every wall: all 100 of its
+    # cells stand where the other map saw free floor (0.05 m each)
+    with_box, without = _room(box_at=(40, 50)), _room()
+    a, b = (without, with_box) if b_has_box else (with_box, without)
+    got = contradiction.ContradictionCheck(a, b).largest_m(np.zeros(3))
+    assert got == pytest.approx(100 * RES)
+    assert got >= contradiction.MAX_CONTRADICTED_M
+
+
+def test_a_doubled_wall_is_not_a_contradiction():
+    # a second wall 0.2 m inside the first (as a SLAM map's doubled wall), 2 m
+    # long: within FAR_M of the other map's wall, a wall a few cells off
+    doubled = _room()
+    doubled.log_odds[9:11, 30:70] = 3.0
+    assert contradiction.ContradictionCheck(_room(), doubled).largest_m(np.zeros(3)) == 0.0
+    # the same wall 0.6 m inside stands in the other's free floor
+    far = _room()
+    far.log_odds[17:19, 30:70] = 3.0
+    assert contradiction.ContradictionCheck(_room(), far).largest_m(np.zeros(3)) == pytest.approx(80 * RES)
+
+
+def test_the_check_follows_the_transform():
+    # B is the boxed room turned by 180 deg: its cell (iy, ix) is the room's cell
+    # (ny-1-iy, nx-1-ix), so B -> A is a half turn plus the room's size
+    room_box = _room(box_at=(40, 50))
+    ny, nx = room_box.shape
+    b = OccupancyMap(np.ascontiguousarray(room_box.log_odds[::-1, ::-1]), RES, (0.0, 0.0))
+    t_true = np.array([nx * RES, ny * RES, np.pi])
+    check = contradiction.ContradictionCheck(_room(), b)
+    assert check.largest_m(t_true) == pytest.approx(100 * RES)
+    # half a metre off, B's walls stand in A's free floor
+    assert check.largest_m(t_true + [0.5, 0.0, 0.0]) > 3.0
+
+
+def test_office_twin_rooms_are_refused_for_their_furniture(monkeypatch):
+    # the two robots' maps of one `cslam run --world office` (tests/data/README.md):
+    # each mapped the south room at its end of the corridor, built to one plan
+    a, b = load_map(DATA / "office_twin" / "robot_0.yaml"), load_map(DATA / "office_twin" / "robot_1.yaml")
+    res = api.merge_pair(a, b)
+    assert not res.accepted
+    assert "free space" in res.reason, res.reason
+    # without the check the look-alike placement is accepted, 10 m from the truth
+    limit_m = contradiction.MAX_CONTRADICTED_M
+    monkeypatch.setattr(contradiction, "MAX_CONTRADICTED_M", np.inf)
+    alias = api.merge_pair(a, b)
+    assert alias.accepted and alias.acceptance_index >= 0.98
+    truth = np.array([17.6, 0.0, np.pi])  # compose(inverse(spawn_0), spawn_1) of `office`
+    _, trans = tf.error(alias.transform, truth, np.zeros(2))
+    assert trans > 5.0
+    assert contradiction.ContradictionCheck(a, b).largest_m(alias.transform) > 2 * limit_m
