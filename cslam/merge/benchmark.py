@@ -409,6 +409,74 @@ def generate_pairs(
     return pairs
 
 
+def make_twin_plan(rng: np.random.Generator, half_m: tuple[float, float] = (12.0, 18.0)) -> FloorPlan:
+    """Two copies of one floor plan side by side (x and x + half width), each
+    with its own furniture: the left copy's blocks, moved by 0.5-1.5 m and
+    turned, stand in the right one. Rooms built to one plan, as in `office`."""
+    half = make_floor_plan(rng, half_m)
+    w = half_m[0]
+    plan = FloorPlan(size_m=(2 * w, half_m[1]))
+    plan.walls = list(half.walls) + [(x0 + w, y0, x1 + w, y1, th) for x0, y0, x1, y1, th in half.walls]
+    plan.blocks = list(half.blocks)
+    for block in half.blocks:
+        ang, dist, yaw = rng.uniform(0, 2 * np.pi), rng.uniform(0.5, 1.5), rng.uniform(0, np.pi)
+        centre = block.mean(axis=0)
+        moved = (block - centre) @ tf.rot(yaw).T + centre + dist * np.array([np.cos(ang), np.sin(ang)])
+        plan.blocks.append(moved + [w, 0.0])
+    return plan
+
+
+def twin_pairs(
+    n_pairs: int = 40,
+    seed: int = 0,
+    *,
+    res: float = 0.05,
+    radius_m: float = 3.0,
+    office_fraction: float = 0.25,
+    damage: bool = True,
+) -> list[MapPair]:
+    """Pairs of maps of two look-alike places that do not overlap: a false
+    merge lays one onto the other. A share `office_fraction` comes from the
+    `office` world's two south rooms (its raster, needs `sim`), the rest from
+    `make_twin_plan`; map A is centred in one copy, map B near the same spot of
+    the other copy (within 0.5 m) and turned by a random heading.
+
+    Returns:
+        Pairs of kind "disjoint" (no common known cell at the truth), source
+        "twin:synthetic" or "twin:office".
+    """
+    rng = np.random.default_rng([seed, 7])
+    office = None
+    pairs: list[MapPair] = []
+    attempts = 0
+    while len(pairs) < n_pairs and attempts < n_pairs * 20:
+        attempts += 1
+        if rng.random() < office_fraction:
+            office = office if office is not None else load_world_plan("office", res)
+            plan: FloorPlan | RasterPlan = office
+            # its south rooms span x 0-10 and 10-20 m, y 0-6.5 m, one plan 10 m apart
+            shift_x, ca = 10.0, np.array([rng.uniform(2.0, 8.0), rng.uniform(1.5, 5.0)])
+            radius, range_m = min(radius_m, 2.5), 3.5
+            source = "twin:office"
+        else:
+            plan = make_twin_plan(rng)
+            shift_x = plan.size_m[0] / 2
+            ca = np.array([rng.uniform(radius_m, shift_x - radius_m), rng.uniform(radius_m, plan.size_m[1] - radius_m)])
+            radius, range_m = radius_m, 4.0
+            source = "twin:synthetic"
+        cb = ca + [shift_x, 0.0] + rng.uniform(-0.5, 0.5, size=2)
+        frame_b = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0, 2 * np.pi)])  # world -> B
+        true_b_to_a = tf.invert(frame_b)
+        map_a = _robot_map(plan, np.zeros(3), ca, radius, res, rng, damage, range_m)
+        map_b = _robot_map(plan, frame_b, cb, radius, res, rng, damage, range_m)
+        if map_a.known().sum() < 500 or map_b.known().sum() < 500:
+            continue
+        if Verifier(map_a, map_b).check(true_b_to_a).overlap_cells > 0:
+            continue
+        pairs.append(MapPair(len(pairs), map_a, map_b, true_b_to_a, 0.0, "disjoint", source))
+    return pairs
+
+
 def rotate_map(grid: OccupancyMap, yaw: float, about_xy: np.ndarray | None = None) -> tuple[OccupancyMap, np.ndarray]:
     """`grid` turned by `yaw` about a point (default the centroid of its known
     cells), resampled nearest so cell values stay the map's own.
@@ -737,6 +805,7 @@ def run_suite(
     rbpf_worlds: Sequence[str] = ("lab", "loop", "maze", "office"),
     rbpf_seeds: Sequence[int] = (0, 1),
     rbpf_cache_dir="out/merge_bench/rbpf_maps",
+    twins: int = 0,
 ) -> dict:
     """Generate the pair sets, score every method on each in this run, and
     (optionally) time growth with map size. What `cslam bench` can call.
@@ -746,6 +815,8 @@ def run_suite(
             (result["worlds"]); 0 skips them.
         rbpf: also the pairs of RBPF maps from simulation (result["rbpf"]), their
             maps cached as map_server files under `rbpf_cache_dir`.
+        twins: also this many pairs of look-alike places (`twin_pairs`,
+            result["twins"]); 0 skips them.
     """
     progress = None
     if show_progress:
@@ -763,6 +834,8 @@ def run_suite(
         extra.append(("worlds", lambda: generate_pairs(world_pairs, seed, plan_source="worlds", worlds=("lab", "loop", "maze", "office")), OVERLAP_BINS))
     if rbpf:
         extra.append(("rbpf", lambda: rbpf_pairs(rbpf_worlds, rbpf_seeds, cache_dir=rbpf_cache_dir, seed=seed), RBPF_BINS))
+    if twins > 0:
+        extra.append(("twins", lambda: twin_pairs(twins, seed), OVERLAP_BINS))
     for name, make, bins in extra:
         t0 = time.perf_counter()
         set_pairs = make()
@@ -778,7 +851,7 @@ def run_suite(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m cslam.merge.benchmark --pairs 300 --seed 0 --out out/merge_bench [--world-pairs 100] [--rbpf]`."""
+    """`python -m cslam.merge.benchmark --pairs 300 --seed 0 --out out/merge_bench [--world-pairs 100] [--rbpf] [--twin-pairs 40]`."""
     import argparse
     from pathlib import Path
 
@@ -791,6 +864,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-growth", action="store_true", help="skip the time-vs-map-size sweep")
     ap.add_argument("--world-pairs", type=int, default=0, help="also this many pairs from the shipped worlds' rasters")
     ap.add_argument("--rbpf", action="store_true", help="also pairs of RBPF maps from short simulated runs (cached)")
+    ap.add_argument("--twin-pairs", type=int, default=0, help="also this many pairs of look-alike places that do not overlap")
     ap.add_argument("--rbpf-seeds", default="0,1", help="simulation seeds, one run per world and seed")
     ap.add_argument("--rbpf-cache", type=Path, default=None, help="map cache folder (default OUT/rbpf_maps)")
     ap.add_argument("--out", type=Path, default=Path("out/merge_bench"))
@@ -802,14 +876,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = prepare_out(args.out)
     cache = args.rbpf_cache or out / "rbpf_maps"
     result = run_suite(args.pairs, args.seed, [m.strip() for m in args.methods.split(",")], growth=not args.no_growth,
-                       world_pairs=args.world_pairs, rbpf=args.rbpf, rbpf_seeds=seeds, rbpf_cache_dir=cache)
+                       world_pairs=args.world_pairs, rbpf=args.rbpf, rbpf_seeds=seeds, rbpf_cache_dir=cache,
+                       twins=args.twin_pairs)
     rows = result.pop("rows")
-    for name in ("worlds", "rbpf"):
+    for name in ("worlds", "rbpf", "twins"):
         if name in result:
             rows += result[name].pop("rows")
     write_json(out / "rows.json", rows)
     write_json(out / "metrics.json", result)
-    print(json.dumps({k: v["summary"] if k in ("worlds", "rbpf") else v for k, v in result.items() if k in ("summary", "worlds", "rbpf")}, indent=1, default=float))
+    print(json.dumps({k: v["summary"] if k in ("worlds", "rbpf", "twins") else v for k, v in result.items() if k in ("summary", "worlds", "rbpf", "twins")}, indent=1, default=float))
     return 0
 
 

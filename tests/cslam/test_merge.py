@@ -293,6 +293,29 @@ def test_world_pairs_without_overlap_are_disjoint_or_from_another_world():
         assert not merge_pair(p.map_a, p.map_b).accepted
 
 
+def test_twin_pairs_are_look_alike_places_that_do_not_overlap():
+    pairs = bm.twin_pairs(8, 0, office_fraction=0.5)
+    assert len(pairs) == 8 and {p.source for p in pairs} == {"twin:synthetic", "twin:office"}
+    assert all(p.kind == "disjoint" and p.overlap == 0.0 for p in pairs)
+    for p in pairs:
+        assert Verifier(p.map_a, p.map_b).check(p.true_b_to_a).overlap_cells == 0
+    # seeded: the same maps again
+    again = bm.twin_pairs(8, 0, office_fraction=0.5)
+    assert all(np.array_equal(p.map_b.log_odds, q.map_b.log_odds) for p, q in zip(pairs, again))
+
+
+def test_twin_plan_copies_the_walls_and_moves_the_furniture():
+    plan = bm.make_twin_plan(np.random.default_rng(3))
+    w = plan.size_m[0] / 2
+    n = len(plan.walls) // 2
+    left, right = np.array(plan.walls[:n]), np.array(plan.walls[n:])
+    assert np.allclose(right[:, [0, 2]] - w, left[:, [0, 2]]) and np.allclose(right[:, [1, 3, 4]], left[:, [1, 3, 4]])
+    k = len(plan.blocks) // 2
+    assert k > 0
+    moved = [np.linalg.norm(plan.blocks[k + i].mean(axis=0) - [w, 0.0] - plan.blocks[i].mean(axis=0)) for i in range(k)]
+    assert min(moved) >= 0.5 - 1e-9 and max(moved) <= 1.5 + 1e-9
+
+
 def test_world_pairs_refuse_an_unknown_world_or_source():
     with pytest.raises(ValueError, match="nowhere"):
         bm.generate_pairs(1, 0, plan_source="worlds", worlds=("nowhere",))
