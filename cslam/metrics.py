@@ -4,6 +4,8 @@ Map error is Chamfer-style: from each occupied cell of the estimated map (put in
 the world frame with a known transform, e.g. the robot's true start pose) to the
 nearest true wall cell (accuracy), and from each true wall cell to the nearest
 estimated occupied cell (completeness), both via Euclidean distance transforms.
+`surface_error` measures the occupied cells against the exact obstacle faces
+instead: the raster rewards a range bias that reads long, the faces do not.
 Completeness is over the walls the robot could have seen (cells of the truth
 raster within the estimated map's known area) and, separately, over all walls.
 
@@ -21,6 +23,8 @@ within 0.10 m of a true wall (no doubled walls).
 """
 
 from __future__ import annotations
+
+from typing import Callable
 
 import numpy as np
 from scipy import ndimage
@@ -148,6 +152,50 @@ def map_error(
         out["map_wall_coverage"] = 0.0
     out.update(_overlap_scores(est, pose, truth_occ, truth_origin_xy, truth_resolution_m))
     return out
+
+
+def surface_error(
+    est: OccupancyMap,
+    pose_world_map: np.ndarray,
+    distance_m: Callable[[np.ndarray], np.ndarray],
+    *,
+    near_m: float = 0.10,
+) -> dict[str, float]:
+    """Map error of `est` against the exact obstacle surfaces, not a raster.
+
+    `map_error` measures each occupied cell against the wall raster, where every
+    cell a wall covers is a wall: a return read a little long lands in a wall
+    cell (error 0), an exact return on a face lying on a cell border half the
+    time in the free cell before it (one cell): the raster rewards a range bias
+    that reads long (EXPERIMENTS.md, "Why the ANN does not show"). Here each
+    occupied cell centre is measured to the nearest face of the true geometry.
+
+    Args:
+        est: the estimated map, in its own frame.
+        pose_world_map: SE(2) pose of the map frame in the world.
+        distance_m: world points [N, 2] -> signed distance (m) to the nearest
+            obstacle surface, negative inside one (e.g. `sim.raster.distance_to_obstacles`).
+        near_m: cells farther than this from every face are left out of the offset.
+
+    Returns:
+        map_surf_err_mean_m / map_surf_err_p95_m (|distance| of occupied cells to
+        the nearest face) and map_wall_offset_m (mean depth behind the face of the
+        cells within `near_m`; positive: walls drawn too far, ranges read long).
+    """
+    pts = est.occupied_points()
+    nan = float("nan")
+    if not len(pts):
+        return {"map_surf_err_mean_m": nan, "map_surf_err_p95_m": nan, "map_wall_offset_m": nan}
+    d = np.asarray(distance_m(transform_points(np.asarray(pose_world_map, dtype=np.float64), pts)), dtype=np.float64)
+    a = np.abs(d[np.isfinite(d)])
+    if not a.size:
+        return {"map_surf_err_mean_m": nan, "map_surf_err_p95_m": nan, "map_wall_offset_m": nan}
+    near = np.isfinite(d) & (np.abs(d) <= near_m)
+    return {
+        "map_surf_err_mean_m": float(a.mean()),
+        "map_surf_err_p95_m": float(np.percentile(a, 95)),
+        "map_wall_offset_m": float(-d[near].mean()) if near.any() else nan,
+    }
 
 
 def _overlap_scores(est, pose, truth_occ, truth_origin_xy, truth_res) -> dict[str, float]:

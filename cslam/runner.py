@@ -380,7 +380,13 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
     """
     from cslam import metrics as M
 
+    from sim.raster import distance_to_obstacles
+
     truth_occ, truth_origin = truth_raster(data.world_spec, resolution_m)
+
+    def to_surface(xy: np.ndarray) -> np.ndarray:
+        return distance_to_obstacles(data.world_spec, xy)
+
     robots: dict[str, dict] = {}
     for a in data.agents:
         res = data.result.robots.get(a)
@@ -391,6 +397,7 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
             continue
         start = data.start_pose_world[a]
         entry.update(M.map_error(res.map, start, truth_occ, truth_origin, resolution_m))
+        entry.update(M.surface_error(res.map, start, to_surface))
         n = min(len(res.poses), len(data.truth_poses[a]))
         est_w = M.compose(np.broadcast_to(start, (n, 3)), res.poses[:n])
         tru = data.truth_poses[a][:n]
@@ -442,6 +449,7 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
         merged["transforms"] = per
         merged["n_accepted"] = sum(1 for tr in mr.transforms if tr.accepted and tr.name != ref)
         merged.update(M.map_error(mr.merged, ref_start, truth_occ, truth_origin, resolution_m))
+        merged.update(M.surface_error(mr.merged, ref_start, to_surface))
     run = {
         "world": data.config.world, "robots": data.config.robots, "particles": data.config.particles,
         "ann": data.config.ann, "seed": data.config.seed, "kinematic": data.config.kinematic,

@@ -59,6 +59,9 @@ COLUMNS = KEY_COLUMNS + [
     "map_err_mean_m", "map_err_p95_m", "ate_rmse_m", "loops_closed", "n_robots_evaluated",
     "merged_accepted", "merged_map_err_mean_m", "merged_map_err_p95_m", "merged_trans_err_m", "merged_rot_err_deg",
     "merged_completeness_mean_m",
+    # against the exact obstacle faces (`metrics.surface_error`): the raster
+    # columns above reward ranges that read long
+    "map_surf_err_mean_m", "merged_map_surf_err_mean_m",
 ] + TIMING_COLUMNS
 
 _TOP_KEYS = {"name", "worlds", "robots", "particles", "ann", "trials", "seeds", "run"}
@@ -249,6 +252,8 @@ def synthetic_run(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[st
         "merged_map_err_mean_m": round(float(err[3]), 6), "merged_map_err_p95_m": round(float(2 * err[3]), 6),
         "merged_trans_err_m": round(float(rng.uniform(0, 0.1)), 6), "merged_rot_err_deg": round(float(rng.uniform(0, 2)), 6),
         "merged_completeness_mean_m": round(float(rng.uniform(0, 0.1)), 6),
+        "map_surf_err_mean_m": round(float(rng.uniform(0.02, 0.2)), 6),
+        "merged_map_surf_err_mean_m": round(float(rng.uniform(0.02, 0.2)), 6),
     })
     row["wall_s"] = round(time.perf_counter() - t0, 3)
     return row
@@ -274,6 +279,8 @@ def _row_from_metrics(m: dict) -> dict[str, Any]:
         "merged_trans_err_m": _mean([t["trans_err_m"] for t in tr]),
         "merged_rot_err_deg": _mean([t["rot_err_deg"] for t in tr]),
         "merged_completeness_mean_m": merged.get("map_completeness_mean_m", float("nan")),
+        "map_surf_err_mean_m": _mean([r.get("map_surf_err_mean_m", float("nan")) for r in robots]),
+        "merged_map_surf_err_mean_m": merged.get("map_surf_err_mean_m", float("nan")),
     }
 
 
@@ -293,13 +300,24 @@ def read_results(path: Path) -> list[dict[str, str]]:
         return [r for r in csv.DictReader(f) if r.get("status")]
 
 
+def _header(path: Path) -> list[str] | None:
+    """The columns of an existing results.csv (None when there is none yet)."""
+    if not path.exists() or path.stat().st_size == 0:
+        return None
+    with open(path, newline="") as f:
+        return next(csv.reader(f), None)
+
+
 def _append_row(path: Path, row: dict[str, Any]) -> None:
-    new = not path.exists() or path.stat().st_size == 0
+    # a file begun by an older version keeps its own columns, so resumed rows line up
+    fields = _header(path)
+    new = fields is None
+    fields = fields or COLUMNS
     with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         if new:
             w.writeheader()
-        w.writerow({k: _fmt(row.get(k, "")) for k in COLUMNS})
+        w.writerow({k: _fmt(row.get(k, "")) for k in fields})
         f.flush()
         os.fsync(f.fileno())
 
@@ -470,6 +488,7 @@ def summarize(rows: list[dict], out: Path) -> dict:
     table = []
     for (w, nr, p, a), rs in sorted(groups.items()):
         me, mm = col(rs, "map_err_mean_m"), col(rs, "merged_map_err_mean_m")
+        ms = col(rs, "merged_map_surf_err_mean_m")
         loops = int(sum(int(r["loops_closed"]) for r in rs))
         table.append({
             "world": w, "robots": nr, "particles": p, "ann": a, "runs": len(rs),
@@ -477,28 +496,36 @@ def summarize(rows: list[dict], out: Path) -> dict:
             "map_err_std_m": float(me.std()) if me.size else float("nan"),
             "merged_map_err_mean_m": float(mm.mean()) if mm.size else float("nan"),
             "merged_map_err_std_m": float(mm.std()) if mm.size else float("nan"),
+            "merged_map_surf_err_mean_m": float(ms.mean()) if ms.size else float("nan"),
+            "merged_map_surf_err_std_m": float(ms.std()) if ms.size else float("nan"),
             "loops_closed": loops, "loops_possible": int(sum(int(r["n_robots_evaluated"]) for r in rs)),
             "merge_success": int(sum(1 for r in rs if int(r["merged_accepted"]) > 0)),
         })
     lines = [f"# Sweep summary ({len(ok)} runs ok, {len(rows) - len(ok)} failed)", "",
-             "| world | robots | particles | ann | runs | map err (m) | merged map err (m) | loops closed | merges accepted |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| world | robots | particles | ann | runs | map err (m) | merged map err (m) | merged surface err (m) | loops closed | merges accepted |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         lines.append(f"| {t['world']} | {t['robots']} | {t['particles']} | {t['ann']} | {t['runs']} | "
                      f"{t['map_err_mean_m']:.3f} +/- {t['map_err_std_m']:.3f} | "
                      f"{t['merged_map_err_mean_m']:.3f} +/- {t['merged_map_err_std_m']:.3f} | "
+                     f"{t['merged_map_surf_err_mean_m']:.3f} +/- {t['merged_map_surf_err_std_m']:.3f} | "
                      f"{t['loops_closed']}/{t['loops_possible']} | {t['merge_success']}/{t['runs']} |")
     # ANN effect per world/particles: merged-map error reduction, same seeds.
-    lines += ["", "ANN effect (merged-map error, same seeds): reduction = 1 - err_ann / err_no_ann", ""]
+    lines += ["", "ANN effect (merged-map error, same seeds): reduction = 1 - err_ann / err_no_ann;",
+              "raster = against the wall raster, surface = against the exact obstacle faces", ""]
     for (w, nr, p, a), rs in sorted(groups.items()):
         if a != "default":
             continue
         off = groups.get((w, nr, p, "none"))
         if not off:
             continue
-        on_e, off_e = col(rs, "merged_map_err_mean_m"), col(off, "merged_map_err_mean_m")
-        if on_e.size and off_e.size:
-            lines.append(f"- {w}, {nr} robots, {p} particles: {100 * (1 - on_e.mean() / off_e.mean()):.0f} %")
+        parts = []
+        for name, k in (("raster", "merged_map_err_mean_m"), ("surface", "merged_map_surf_err_mean_m")):
+            on_e, off_e = col(rs, k), col(off, k)
+            if on_e.size and off_e.size:
+                parts.append(f"{name} {100 * (1 - on_e.mean() / off_e.mean()):.0f} %")
+        if parts:
+            lines.append(f"- {w}, {nr} robots, {p} particles: " + ", ".join(parts))
     (out / "summary.md").write_text("\n".join(lines) + "\n")
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))

@@ -84,3 +84,43 @@ def test_transform_error():
     e = metrics.transform_error(np.array([1.0, 2.0, 0.1]), np.array([1.03, 2.04, 0.1 + np.deg2rad(2)]))
     assert e["trans_err_m"] == pytest.approx(0.05, abs=1e-3)
     assert e["rot_err_deg"] == pytest.approx(2.0, abs=1e-9)
+
+
+def _wall_face_at(x_face: float):
+    """Signed distance to the face of a solid wall filling x >= x_face (negative inside)."""
+    return lambda xy: x_face - np.asarray(xy)[:, 0]
+
+
+def _column_map(ix: int) -> OccupancyMap:
+    lo = np.full((40, 40), -2.0, np.float32)
+    lo[:, ix] = 2.0
+    return OccupancyMap(lo, RES, (0.0, 0.0))
+
+
+def test_surface_error_measures_cells_against_the_exact_face():
+    # the face lies on the border x = 1.00 m between cells 19 and 20: the cell
+    # before it (centre 0.975 m) and the one behind it (1.025 m) are both 0.025 m
+    # off, and the signed offset says which side the wall was drawn on
+    face = _wall_face_at(1.0)
+    before = metrics.surface_error(_column_map(19), np.zeros(3), face)
+    behind = metrics.surface_error(_column_map(20), np.zeros(3), face)
+    assert before["map_surf_err_mean_m"] == pytest.approx(0.025)
+    assert behind["map_surf_err_mean_m"] == pytest.approx(0.025)
+    assert before["map_wall_offset_m"] == pytest.approx(-0.025)  # drawn short
+    assert behind["map_wall_offset_m"] == pytest.approx(0.025)  # drawn long
+
+
+def test_surface_error_of_a_map_shifted_by_10cm_is_about_10cm():
+    face = _wall_face_at(0.975)  # through cell 19's centre: that map scores 0
+    assert metrics.surface_error(_column_map(19), np.zeros(3), face)["map_surf_err_mean_m"] == pytest.approx(0.0, abs=1e-12)
+    shifted = metrics.surface_error(_column_map(19), np.array([0.10, 0.0, 0.0]), face)
+    assert shifted["map_surf_err_mean_m"] == pytest.approx(0.10)
+    assert shifted["map_surf_err_p95_m"] == pytest.approx(0.10)
+    # 0.20 m off every cell is beyond near_m (0.10 m): none is a wall drawn off, so no offset
+    assert np.isnan(metrics.surface_error(_column_map(19), np.array([0.2, 0.0, 0.0]), face)["map_wall_offset_m"])
+
+
+def test_surface_error_of_an_empty_map_is_nan():
+    empty = OccupancyMap(np.full((10, 10), -2.0, np.float32), RES, (0.0, 0.0))
+    out = metrics.surface_error(empty, np.zeros(3), _wall_face_at(0.0))
+    assert all(np.isnan(v) for v in out.values())

@@ -21,6 +21,7 @@ import pytest
 
 from cslam.errors import InputError
 from cslam.sweep import (
+    COLUMNS,
     KEY_COLUMNS,
     TIMING_COLUMNS,
     SweepConfig,
@@ -341,10 +342,27 @@ def test_summary_tables_match_the_rows(tmp_path: Path) -> None:
     text = (tmp_path / "summary.md").read_text()
     assert "# Sweep summary (12 runs ok, 0 failed)" in text
     reduction = 100 * (1 - by[(10, "default")]["merged_map_err_mean_m"] / by[(10, "none")]["merged_map_err_mean_m"])
-    assert f"- lab, 2 robots, 10 particles: {reduction:.0f} %" in text
+    surf = 100 * (1 - by[(10, "default")]["merged_map_surf_err_mean_m"] / by[(10, "none")]["merged_map_surf_err_mean_m"])
+    assert f"- lab, 2 robots, 10 particles: raster {reduction:.0f} %, surface {surf:.0f} %" in text
     assert (tmp_path / "sweep_plots.png").stat().st_size > 10_000
     with open(tmp_path / "results.csv", newline="") as f:
         assert len(list(csv.DictReader(f))) == 12
+
+
+def test_resuming_a_results_file_with_older_columns_keeps_its_header(tmp_path: Path) -> None:
+    # a results.csv begun before the surface columns existed: resumed rows use its columns
+    cfg = SweepConfig(name="s", worlds=["lab"], robots=[2], particles=[10], ann=["none"], seeds=[0, 1])
+    old = [c for c in COLUMNS if "surf" not in c]
+    first = synthetic_run({"world": "lab", "robots": 2, "particles": 10, "ann": "none", "seed": 0}, {})
+    with open(tmp_path / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old, extrasaction="ignore")
+        w.writeheader()
+        w.writerow(first)
+    rows = run_sweep(cfg, tmp_path, workers=1, progress=False, runner=synthetic_run)
+    with open(tmp_path / "results.csv", newline="") as f:
+        lines = list(csv.reader(f))
+    assert lines[0] == old and len(lines) == 3 and all(len(r) == len(old) for r in lines)
+    assert sorted(int(r["seed"]) for r in rows) == [0, 1]
 
 
 def _pool_workers(pid: int) -> list[int]:

@@ -45,6 +45,8 @@ def test_run_metrics_meet_bounds(lab_run):
         r = m["robots"][agent]
         # A 5 x 5 m lab with the noisy LDS-01 and 15 particles: walls within 8 cm on average.
         assert r["map_err_mean_m"] < 0.08, r
+        # against the exact wall faces, not the raster: within 8 cm as well
+        assert r["map_surf_err_mean_m"] < 0.08, r
         assert r["ate_rmse_m"] < 0.15, r
         assert r["scans_processed"] > 10
     mg = m["merged"]
@@ -54,6 +56,7 @@ def test_run_metrics_meet_bounds(lab_run):
     # The merger never saw the start poses; its transform matches the true one.
     assert tr["trans_err_m"] < 0.15 and tr["rot_err_deg"] < 2.0, tr
     assert mg["map_err_mean_m"] < 0.10
+    assert mg["map_surf_err_mean_m"] < 0.10
     transforms = json.loads((lab_run / "transforms.json").read_text())
     assert [t["name"] for t in transforms] == ["robot_0", "robot_1"]
     assert {"dx", "dy", "dyaw", "confidence", "acceptance_index", "accepted"} <= set(transforms[1])
