@@ -10,16 +10,18 @@ saw free floor, far from any wall of A. Two such rooms score an index of
 0.98, as high as a true merge, and the index cannot tell them apart.
 
 This check measures that: B's occupied cells moved into A that land in A's
-free space farther than `FAR_M` from every occupied cell of A, grouped into
+free space farther than `FAR_M` from every occupied cell of A (and `EDGE_M`
+from A's unknown cells), grouped into
 8-connected clusters (cells up to two apart join), and the same from A into
 B. The largest cluster's size, in metres of obstacle surface (cells times the
 resolution), is the figure; a merge whose largest contradicted obstacle is
 `MAX_CONTRADICTED_M` or more is refused.
 
 Thresholds (fixed on measured maps, see BENCHMARKS.md "The `office` twin
-rooms"): true merges of RBPF maps from simulation reach 0.8 m (16 cells), of
-the synthetic and world-raster sets 0.15 m; the office twin-room aliases of
-`cslam run` reach 3.6-4.5 m. A person walking past one robot and not the other
+rooms"): true merges of RBPF maps from simulation reach 0.85 m, of the
+synthetic and world-raster sets 0.15 m, of the two halves of the real fr079
+log 0.55 m; the office twin-room aliases of `cslam run` reach 3.6-4.5 m, and
+46 of 63 look-alike aliases of the benchmark's twin set (seeds 0-2) 1.5 m or more. A person walking past one robot and not the other
 leaves a trace of a few cells, each leg a cluster of its own.
 """
 
@@ -33,20 +35,27 @@ from cslam.merge import render
 from cslam.merge import transform as tf
 
 FAR_M = 0.3
+# a map's free cells next to its unknown ones are not trusted: there, rays that
+# grazed a long corridor's wall carve free space past the wall they missed
+# (fr079's two halves: 1.45 m of contradicted wall at the true alignment, 0.55 m
+# without those cells)
+EDGE_M = 0.15
 MAX_CONTRADICTED_M = 1.5
 _JOIN = np.ones((3, 3), np.uint8)  # cells two apart (one unseen between) are one obstacle
 
 
 class _Side:
-    """One map's occupied points, free mask and distance to its nearest wall."""
+    """One map's occupied points and where it saw clearly through: free cells
+    more than `far_m` from its walls and `edge_m` from its unknown cells."""
 
-    def __init__(self, grid: OccupancyMap) -> None:
+    def __init__(self, grid: OccupancyMap, far_m: float, edge_m: float) -> None:
         occ, free = render.masks(grid)
+        res = grid.resolution_m
         self.grid = grid
-        self.free = free
-        # distance (m) from each cell to the nearest occupied cell; far from any
-        # wall when the map has none
-        self.dist_m = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * grid.resolution_m
+        # distance (m) from each cell to the nearest occupied / unknown cell
+        to_wall = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * res
+        to_unknown = cv2.distanceTransform((grid.log_odds != 0).astype(np.uint8), cv2.DIST_L2, 5) * res
+        self.clear = free & (to_wall > far_m) & (to_unknown > edge_m)
         self.occ_pts = render.points_of(occ, grid)
 
 
@@ -54,18 +63,18 @@ class ContradictionCheck:
     """Prepares both maps on first use (most pairs are refused before it is
     needed); `largest_m(t)` scores one transform (B -> A)."""
 
-    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, far_m: float = FAR_M) -> None:
+    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, far_m: float = FAR_M, edge_m: float = EDGE_M) -> None:
         if abs(grid_a.resolution_m - grid_b.resolution_m) > 1e-9 * grid_a.resolution_m:
             raise ValueError("ContradictionCheck: maps must share one resolution (resample first)")
         self._grids = (grid_a, grid_b)
         self._sides: tuple[_Side, _Side] | None = None
-        self._far_m = float(far_m)
+        self._far_m, self._edge_m = float(far_m), float(edge_m)
 
     def largest_m(self, t: np.ndarray) -> float:
         """Surface (m) of the largest obstacle of either map lying in the other's
         free space, farther than `far_m` from the other's walls, under `t`."""
         if self._sides is None:
-            self._sides = (_Side(self._grids[0]), _Side(self._grids[1]))
+            self._sides = (_Side(self._grids[0], self._far_m, self._edge_m), _Side(self._grids[1], self._far_m, self._edge_m))
         a, b = self._sides
         t = np.asarray(t, dtype=np.float64)
         return max(self._one_way(b, a, t), self._one_way(a, b, tf.invert(t)))
@@ -78,10 +87,10 @@ class ContradictionCheck:
         res = dst.grid.resolution_m
         ix = np.floor((q[:, 0] - dst.grid.origin_xy[0]) / res).astype(np.int64)
         iy = np.floor((q[:, 1] - dst.grid.origin_xy[1]) / res).astype(np.int64)
-        ny, nx = dst.free.shape
+        ny, nx = dst.clear.shape
         inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         ix, iy = ix[inside], iy[inside]
-        seen_through = dst.free[iy, ix] & (dst.dist_m[iy, ix] > self._far_m)
+        seen_through = dst.clear[iy, ix]
         if not seen_through.any():
             return 0.0
         ix, iy = ix[seen_through], iy[seen_through]

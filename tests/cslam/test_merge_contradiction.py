@@ -61,6 +61,17 @@ def test_a_doubled_wall_is_not_a_contradiction():
     assert contradiction.ContradictionCheck(_room(), far).largest_m(np.zeros(3)) == pytest.approx(80 * RES)
 
 
+def test_a_wall_where_the_other_map_carved_free_up_to_its_unknown_is_not_a_contradiction():
+    # A missed its right wall: grazing rays carved free space through it up to
+    # the unknown beyond (as in a long corridor). B's wall there lies in A's
+    # free cells, but at A's free/unknown border, which is not clear sight
+    grazed = _room()
+    grazed.log_odds[7:83, 103:105] = -2.0
+    assert contradiction.ContradictionCheck(grazed, _room()).largest_m(np.zeros(3)) == 0.0
+    # with no margin at the unknown border the same wall would refuse the merge
+    assert contradiction.ContradictionCheck(grazed, _room(), edge_m=0.0).largest_m(np.zeros(3)) >= contradiction.MAX_CONTRADICTED_M
+
+
 def test_the_check_follows_the_transform():
     # B is the boxed room turned by 180 deg: its cell (iy, ix) is the room's cell
     # (ny-1-iy, nx-1-ix), so B -> A is a half turn plus the room's size
