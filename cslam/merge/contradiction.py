@@ -18,11 +18,11 @@ resolution), is the figure; a merge whose largest contradicted obstacle is
 `MAX_CONTRADICTED_M` or more is refused.
 
 Thresholds (fixed on measured maps, see BENCHMARKS.md "The `office` twin
-rooms"): true merges of RBPF maps from simulation reach 0.85 m, of the
-synthetic and world-raster sets 0.15 m, of the two halves of the real fr079
-log 0.55 m; the office twin-room aliases of `cslam run` reach 3.6-4.5 m, and
-46 of 63 look-alike aliases of the benchmark's twin set (seeds 0-2) 1.5 m or more. A person walking past one robot and not the other
-leaves a trace of a few cells, each leg a cluster of its own.
+rooms"): true merges of RBPF maps from simulation reach 0.85 m (other robots
+seen driving by), of the synthetic and world-raster sets 0.15 m, of the two
+halves of the real fr079 log 0.55 m; the office twin-room aliases of `cslam
+run` reach 3.3-4.45 m, and 46 of 63 look-alike aliases of the benchmark's twin
+set (seeds 0-2) 1.5 m or more.
 """
 
 from __future__ import annotations
@@ -72,7 +72,8 @@ class ContradictionCheck:
 
     def largest_m(self, t: np.ndarray) -> float:
         """Surface (m) of the largest obstacle of either map lying in the other's
-        free space, farther than `far_m` from the other's walls, under `t`."""
+        clear free space (farther than `far_m` from its walls and `edge_m` from
+        its unknown cells), under `t`."""
         if self._sides is None:
             self._sides = (_Side(self._grids[0], self._far_m, self._edge_m), _Side(self._grids[1], self._far_m, self._edge_m))
         a, b = self._sides
