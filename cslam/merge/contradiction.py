@@ -18,8 +18,8 @@ resolution), is the figure; a merge whose largest contradicted obstacle is
 `MAX_CONTRADICTED_M` or more is refused.
 
 Thresholds (fixed on measured maps, see BENCHMARKS.md "The `office` twin
-rooms"): true merges of RBPF maps from simulation reach 0.85 m (other robots
-seen driving by), of the synthetic and world-raster sets 0.15 m, of the two
+rooms"): true merges of RBPF maps from simulation reach 0.85 m (a thin streak,
+likely another robot seen driving by), of the synthetic and world-raster sets 0.15 m, of the two
 halves of the real fr079 log 0.55 m; the office twin-room aliases of `cslam
 run` reach 3.3-4.45 m, and 46 of 63 look-alike aliases of the benchmark's twin
 set (seeds 0-2) 1.5 m or more.
