@@ -420,6 +420,21 @@ def _repair_tail(path: Path) -> None:
             os.fsync(f.fileno())
 
 
+def _exit_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
+    """Pool-worker initializer: end this worker when the sweep that started it is
+    gone. A sweep killed by SIGTERM or SIGKILL cannot stop its pool, and its
+    workers would go on with runs whose rows nobody writes, holding the cores."""
+    import threading
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def _execute(todo: list[dict], overrides: dict, *, backend: str, workers: int | None, address: str | None,
              runner: Runner, lost: list[dict]) -> Iterator[dict]:
     """Yield one row per finished job; jobs lost to a dead worker go to `lost`."""
@@ -437,7 +452,8 @@ def _execute(todo: list[dict], overrides: dict, *, backend: str, workers: int | 
             for job in todo:
                 yield runner(job, overrides)
             return
-        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
+                                 initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(runner, job, overrides): job for job in todo}
             for fut in as_completed(futures):
                 try:

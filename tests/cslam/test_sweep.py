@@ -383,6 +383,36 @@ def _pool_workers(pid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc to find the pool's workers")
+def test_pool_workers_end_when_the_sweep_is_killed(tmp_path: Path) -> None:
+    # SIGKILL leaves the pool no chance to stop its workers: they must notice alone
+    config = _write(tmp_path, "worlds: [lab]\nrobots: [2]\nparticles: [10, 20]\nann: [on, off]\nseeds: [0, 1]\n")
+    env = {**os.environ, "CSLAM_SWEEP_SYNTHETIC_DELAY_S": "30"}
+    proc = _cslam(str(config), "--runner", "synthetic", "--workers", "2", "--out", str(tmp_path / "out"), env=env)
+    deadline = time.monotonic() + 60
+    workers: list[int] = []
+    while time.monotonic() < deadline and proc.poll() is None and len(workers) < 2:
+        workers = _pool_workers(proc.pid)
+        time.sleep(0.05)
+    assert len(workers) == 2, "the pool's workers did not appear"
+    proc.kill()
+    proc.communicate(timeout=30)
+    def alive() -> list[int]:
+        out = []
+        for w in workers:
+            try:
+                if b"spawn_main" in Path(f"/proc/{w}/cmdline").read_bytes():
+                    out.append(w)
+            except OSError:
+                pass  # gone
+        return out
+
+    deadline = time.monotonic() + 20  # well inside the 30 s each run would still take
+    while time.monotonic() < deadline and alive():
+        time.sleep(0.2)
+    assert not alive(), f"pool workers {alive()} outlived their sweep"
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc to find the pool's workers")
 def test_cli_reports_a_killed_pool_worker_and_resumes(tmp_path: Path) -> None:
     config = _write(tmp_path, "worlds: [lab]\nrobots: [2]\nparticles: [10, 20]\nann: [on, off]\nseeds: [0]\n")
     out = tmp_path / "out"
