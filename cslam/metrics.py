@@ -179,22 +179,25 @@ def surface_error(
 
     Returns:
         map_surf_err_mean_m / map_surf_err_p95_m (|distance| of occupied cells to
-        the nearest face) and map_wall_offset_m (mean depth behind the face of the
-        cells within `near_m`; positive: walls drawn too far, ranges read long).
+        the nearest face), map_wall_offset_m (mean depth behind the face of the
+        cells within `near_m`; positive: walls drawn too far, ranges read long)
+        and map_surf_frac_near (share of occupied cells within `near_m` of a face).
     """
     pts = est.occupied_points()
     nan = float("nan")
+    none = {"map_surf_err_mean_m": nan, "map_surf_err_p95_m": nan, "map_wall_offset_m": nan, "map_surf_frac_near": nan}
     if not len(pts):
-        return {"map_surf_err_mean_m": nan, "map_surf_err_p95_m": nan, "map_wall_offset_m": nan}
+        return none
     d = np.asarray(distance_m(transform_points(np.asarray(pose_world_map, dtype=np.float64), pts)), dtype=np.float64)
     a = np.abs(d[np.isfinite(d)])
     if not a.size:
-        return {"map_surf_err_mean_m": nan, "map_surf_err_p95_m": nan, "map_wall_offset_m": nan}
+        return none
     near = np.isfinite(d) & (np.abs(d) <= near_m)
     return {
         "map_surf_err_mean_m": float(a.mean()),
         "map_surf_err_p95_m": float(np.percentile(a, 95)),
         "map_wall_offset_m": float(-d[near].mean()) if near.any() else nan,
+        "map_surf_frac_near": float(near.mean()),
     }
 
 

@@ -84,10 +84,7 @@ class ContradictionCheck:
         """Largest cluster of `src`'s walls moved by `t` into `dst`'s far free space."""
         if src.occ_pts.shape[0] == 0:
             return 0.0
-        q = tf.apply(t, src.occ_pts)
-        res = dst.grid.resolution_m
-        ix = np.floor((q[:, 0] - dst.grid.origin_xy[0]) / res).astype(np.int64)
-        iy = np.floor((q[:, 1] - dst.grid.origin_xy[1]) / res).astype(np.int64)
+        ix, iy = dst.grid.cell_of(tf.apply(t, src.occ_pts)).T
         ny, nx = dst.clear.shape
         inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         ix, iy = ix[inside], iy[inside]
@@ -101,4 +98,4 @@ class ContradictionCheck:
         mask[iy - y0 + 1, ix - x0 + 1] = 1
         n, labels = cv2.connectedComponents(cv2.dilate(mask, _JOIN), connectivity=8)
         counts = np.bincount(labels[mask.astype(bool)], minlength=n)[1:]
-        return float(counts.max()) * res
+        return float(counts.max()) * dst.grid.resolution_m

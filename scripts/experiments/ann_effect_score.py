@@ -41,19 +41,7 @@ def surface_error(est, pose_world_map: np.ndarray, spec, *, near_m: float = 0.10
 
     from cslam import metrics as M
 
-    pts = est.occupied_points()
-    if not len(pts):
-        nan = float("nan")
-        return {"map_surf_err_mean_m": nan, "map_surf_err_p95_m": nan, "map_wall_offset_m": nan, "map_surf_frac_near": nan}
-    d = distance_to_obstacles(spec, M.transform_points(np.asarray(pose_world_map, dtype=np.float64), pts))
-    a = np.abs(d)
-    near = a <= near_m
-    return {
-        "map_surf_err_mean_m": float(a.mean()),
-        "map_surf_err_p95_m": float(np.percentile(a, 95)),
-        "map_wall_offset_m": float(-d[near].mean()) if near.any() else float("nan"),
-        "map_surf_frac_near": float(near.mean()),
-    }
+    return M.surface_error(est, pose_world_map, lambda xy: distance_to_obstacles(spec, xy), near_m=near_m)
 
 
 def score_run(folder: Path) -> dict:

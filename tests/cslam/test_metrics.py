@@ -108,6 +108,7 @@ def test_surface_error_measures_cells_against_the_exact_face():
     assert behind["map_surf_err_mean_m"] == pytest.approx(0.025)
     assert before["map_wall_offset_m"] == pytest.approx(-0.025)  # drawn short
     assert behind["map_wall_offset_m"] == pytest.approx(0.025)  # drawn long
+    assert before["map_surf_frac_near"] == behind["map_surf_frac_near"] == 1.0
 
 
 def test_surface_error_of_a_map_shifted_by_10cm_is_about_10cm():
@@ -117,7 +118,8 @@ def test_surface_error_of_a_map_shifted_by_10cm_is_about_10cm():
     assert shifted["map_surf_err_mean_m"] == pytest.approx(0.10)
     assert shifted["map_surf_err_p95_m"] == pytest.approx(0.10)
     # 0.20 m off every cell is beyond near_m (0.10 m): none is a wall drawn off, so no offset
-    assert np.isnan(metrics.surface_error(_column_map(19), np.array([0.2, 0.0, 0.0]), face)["map_wall_offset_m"])
+    far = metrics.surface_error(_column_map(19), np.array([0.2, 0.0, 0.0]), face)
+    assert np.isnan(far["map_wall_offset_m"]) and far["map_surf_frac_near"] == 0.0
 
 
 def test_surface_error_of_an_empty_map_is_nan():
