@@ -13,6 +13,9 @@ address. No scheduler of our own: both just map a runner over the grid. The
 runner is `run_one` (a real `cslam run` per grid point) unless another
 picklable top-level function is given; `synthetic_run` simulates nothing and
 gives deterministic rows, to test the sweep machinery or a cluster's set-up.
+Parallel runs share the cores out: each pool worker's filter gets cores //
+workers numba threads (a Ray task one, the CPU Ray reserves for it), and the
+largest runs (particles x robots) start first.
 
 A worker process that dies (killed, out of memory) loses only its run: the
 rows already finished stay in `results.csv`, `run_sweep` raises
@@ -420,6 +423,40 @@ def _repair_tail(path: Path) -> None:
             os.fsync(f.fileno())
 
 
+def _set_numba_threads(threads: int) -> None:
+    """This process's numba threads: `threads`, within what numba was started with."""
+    import numba
+
+    numba.set_num_threads(max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS))))
+
+
+def _init_pool_worker(parent_pid: int, numba_threads: int) -> None:
+    """Pool-worker initializer: the worker's share of the cores, and its end with the sweep.
+
+    Each run's filter is parallel over its particles (numba, one thread per core by
+    default); with several runs side by side that would put workers x cores threads
+    on the cores, and numba's threads then wait on each other (two workers ran each
+    run 1.8-2.0x slower). A run gets cores // workers threads instead.
+    """
+    _set_numba_threads(numba_threads)
+    _exit_with_parent(parent_pid)
+
+
+def _run_on_one_core(runner: Runner, job: dict, overrides: dict) -> dict:
+    """A Ray task: Ray reserves one CPU per run, so the run's filter uses one thread."""
+    _set_numba_threads(1)
+    return runner(job, overrides)
+
+
+def _longest_first(todo: list[dict]) -> list[dict]:
+    """Jobs ordered by expected cost, largest first (particles x robots; ties keep grid order).
+
+    With several runs in parallel, starting the longest first keeps a 600-particle
+    run from starting last beside idle cores (longest-processing-time-first).
+    """
+    return sorted(todo, key=lambda j: -int(j.get("particles", 0)) * int(j.get("robots", 1)))
+
+
 def _exit_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
     """Pool-worker initializer: end this worker when the sweep that started it is
     gone. A sweep killed by SIGTERM or SIGKILL cannot stop its pool, and its
@@ -452,9 +489,11 @@ def _execute(todo: list[dict], overrides: dict, *, backend: str, workers: int | 
             for job in todo:
                 yield runner(job, overrides)
             return
-        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
-                                 initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(runner, job, overrides): job for job in todo}
+        from cslam.pipeline import worker_threads
+
+        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker,
+                                 initargs=(os.getpid(), worker_threads(n))) as pool:
+            futures = {pool.submit(runner, job, overrides): job for job in _longest_first(todo)}
             for fut in as_completed(futures):
                 try:
                     row = fut.result()
@@ -472,8 +511,8 @@ def _execute(todo: list[dict], overrides: dict, *, backend: str, workers: int | 
                 ray.init(address=address, log_to_driver=False)
             else:
                 ray.init(num_cpus=workers or os.cpu_count(), log_to_driver=False, include_dashboard=False)
-        remote = ray.remote(num_cpus=1)(runner)
-        pending = {remote.remote(job, overrides): job for job in todo}
+        remote = ray.remote(num_cpus=1)(_run_on_one_core)
+        pending = {remote.remote(runner, job, overrides): job for job in _longest_first(todo)}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             job = pending.pop(ready[0])

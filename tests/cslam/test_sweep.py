@@ -435,3 +435,52 @@ def test_cli_reports_a_killed_pool_worker_and_resumes(tmp_path: Path) -> None:
     assert again.returncode == 0, stderr
     rows = read_results(out / "results.csv")
     assert sorted(_keys(rows)) == sorted(_keys(load_sweep_config(config).grid()))
+
+
+# ---------------------------------------------------------------- sharing the cores
+
+
+def thread_probe(job: dict, overrides: dict) -> dict:
+    """A runner whose row records the numba threads its run would use (in `error`)."""
+    import numba
+
+    row = synthetic_run(job, overrides)
+    row["error"] = f"threads={numba.get_num_threads()}"
+    return row
+
+
+def test_pool_workers_share_the_cores_out(tmp_path: Path) -> None:
+    import numba
+
+    from cslam.pipeline import worker_threads
+
+    rows = run_sweep(_tiny(), tmp_path, workers=2, progress=False, runner=thread_probe)
+    expected = max(1, min(int(numba.config.NUMBA_NUM_THREADS), (os.cpu_count() or 1) // 2))
+    assert worker_threads(2) == expected
+    assert len(rows) == 4 and {r["error"] for r in rows} == {f"threads={expected}"}
+    # A serial sweep runs in this process and keeps its threads (all cores by default).
+    serial = run_sweep(_tiny(), tmp_path / "serial", workers=1, progress=False, runner=thread_probe)
+    assert {r["error"] for r in serial} == {f"threads={numba.get_num_threads()}"}
+
+
+def test_ray_tasks_use_one_thread(tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        rows = run_sweep(_tiny(), tmp_path, backend="ray", workers=2, progress=False, runner=thread_probe)
+    finally:
+        ray.shutdown()
+    assert len(rows) == 4 and {r["error"] for r in rows} == {"threads=1"}
+
+
+def test_largest_runs_start_first() -> None:
+    from cslam.sweep import _longest_first
+
+    cfg = SweepConfig(name="t", worlds=["lab", "loop"], robots=[2, 3], particles=[30, 600], ann=["none"], seeds=[0, 1])
+    order = _longest_first(cfg.grid())
+    cost = [j["particles"] * j["robots"] for j in order]
+    assert cost == sorted(cost, reverse=True) and sorted(_keys(order)) == sorted(_keys(cfg.grid()))
+    # ties keep the grid's order
+    grid = cfg.grid()
+    top = [j for j in order if j["particles"] * j["robots"] == cost[0]]
+    assert top == [j for j in grid if j["particles"] * j["robots"] == cost[0]]
