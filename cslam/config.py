@@ -227,6 +227,12 @@ class RecoveryConfig:
         yaw_step_rad: yaw spacing of the candidates, rad.
         xy_window_m: half width of the x and y window, m.
         xy_step_m: x and y spacing of the candidates, m.
+        slide_window_m: half width in x and y of a second candidate grid, for a
+            filter that has slid along a corridor (its yaw is right, its position
+            a metre or two off when it comes back to mapped ground); 0: none.
+        slide_yaw_window_rad: half width of that grid's yaw window, rad.
+        slide_step_m: x and y spacing of that grid, m (its yaw spacing is
+            `yaw_step_rad`).
         starts: number of best candidates the climber starts from.
         min_gain: least gain of the best score (or of the lead's) per usable beam
             for the search to be taken (a small gain is another local optimum of an
@@ -238,6 +244,9 @@ class RecoveryConfig:
     yaw_step_rad: float = 0.0175
     xy_window_m: float = 0.2
     xy_step_m: float = 0.1
+    slide_window_m: float = 0.0
+    slide_yaw_window_rad: float = 0.05
+    slide_step_m: float = 0.2
     starts: int = 3
     min_gain: float = 0.1
 
@@ -247,10 +256,16 @@ class RecoveryConfig:
         _positive("recovery.yaw_step_rad", self.yaw_step_rad)
         _in_range("recovery.xy_window_m", self.xy_window_m, 0.0, 2.0)
         _positive("recovery.xy_step_m", self.xy_step_m)
+        _in_range("recovery.slide_window_m", self.slide_window_m, 0.0, 5.0)
+        _in_range("recovery.slide_yaw_window_rad", self.slide_yaw_window_rad, 0.0, 3.1416)
+        _positive("recovery.slide_step_m", self.slide_step_m)
         _int_range("recovery.starts", self.starts, 1, 50)
         _in_range("recovery.min_gain", self.min_gain, 0.0, 1.0)
         n_yaw = 2 * int(self.yaw_window_rad / self.yaw_step_rad) + 1
         n = n_yaw * (2 * int(self.xy_window_m / self.xy_step_m) + 1) ** 2
+        if self.slide_window_m > 0:
+            n += (2 * int(self.slide_yaw_window_rad / self.yaw_step_rad) + 1) * (
+                2 * int(self.slide_window_m / self.slide_step_m) + 1) ** 2
         if n > 200_000:
             raise InputError(f"recovery: {n} candidate poses per particle; widen the steps or narrow the windows")
 
@@ -292,7 +307,9 @@ PROFILES: dict[str, SlamConfig] = {
         filter=FilterConfig(particles=30, linear_update=1.0, angular_update=0.5, gain_particle_cap=30),
         # Not in GMapping: a wide search when the best match is poor (fr079's fast
         # turns); aces' scans all clear 0.55, and a search is taken only on a clear gain.
-        recovery=RecoveryConfig(min_fraction=0.6),
+        # The slide grid, tried when that search gains nothing, takes back a filter
+        # that slid along a corridor (aces' first loop at seeds 2 and 4; BENCHMARKS.md).
+        recovery=RecoveryConfig(min_fraction=0.6, slide_window_m=2.0),
     ),
     "turtlebot3": SlamConfig(
         grid=GridConfig(initial_size_m=20.0),

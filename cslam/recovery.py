@@ -29,14 +29,25 @@ exhaustive search when the local one fails. Here:
    each particle whose searched pose scores higher than its first climb takes
    it. A search never makes a match worse.
 
+A second grid (`slide_window_m` > 0; on in the sick profile) is tried only
+when the first is not taken: positions up to a couple of metres off at about
+the same yaw (+/- 2 m in 0.2 m steps, +/- 2 deg in 1 deg steps), with the
+same climb and gain test. It is for a filter that slid along a corridor, the axis a corridor's
+scans leave unconstrained: when it comes back to mapped ground its yaw is
+right and its position out of the first grid's reach, and it would build a
+second copy of the corridor (aces' first loop at seeds 2 and 4, 1.1-1.8 m).
+A scan whose first search is taken is processed as without the slide grid.
+
 Scans that do not trigger are untouched (the filter's path is bit-identical to
 running without recovery), and the search draws no random numbers. On a given
 scan the lead rule triggers whenever the best-scorer rule did (the lead scores
 at most the best) and takes whenever it did (its gain test adds the lead's
 gain to the old one).
 
-Cost (measured on aces/fr079, 30 particles, 1275 candidates per particle): 0.5-0.8 s
-CPU per searched scan; aces searches 3-4 of its 440 processed scans, fr079 2 of 582.
+Cost (measured on aces/fr079, 30 particles, 1225 candidates per particle): 0.5-0.8 s
+CPU per searched scan; aces searches 3-8 of its 440 processed scans, fr079 2-3 of 582.
+The slide grid adds 2,160 candidates per particle to a search it runs in
+(whole aces log at 30 particles: 14-19 s CPU over ten seeds, about as before).
 """
 
 from __future__ import annotations
@@ -50,6 +61,15 @@ _RESULT_FIELDS = ("poses", "score", "log_lik", "mean", "cov", "n_evals", "n_scor
 _CHUNK = 512  # candidate poses scored per matcher call
 
 
+def _box(yaw_window: float, yaw_step: float, xy_window: float, xy_step: float) -> np.ndarray:
+    n_yaw = int(yaw_window / yaw_step)
+    n_xy = int(xy_window / xy_step)
+    yaw = np.arange(-n_yaw, n_yaw + 1) * yaw_step
+    xy = np.arange(-n_xy, n_xy + 1) * xy_step
+    gx, gy, gth = np.meshgrid(xy, xy, yaw, indexing="ij")
+    return np.column_stack([gx.ravel(), gy.ravel(), gth.ravel()])
+
+
 def candidate_offsets(config: RecoveryConfig) -> np.ndarray:
     """Offsets (K, 3) (dx, dy in the map frame, dyaw) of the candidate grid, (0, 0, 0) included.
 
@@ -59,12 +79,21 @@ def candidate_offsets(config: RecoveryConfig) -> np.ndarray:
         float64 (K, 3), K = (2 * n_yaw + 1) * (2 * n_xy + 1) ** 2 with
         n_yaw = floor(window / step) per axis.
     """
-    n_yaw = int(config.yaw_window_rad / config.yaw_step_rad)
-    n_xy = int(config.xy_window_m / config.xy_step_m)
-    yaw = np.arange(-n_yaw, n_yaw + 1) * config.yaw_step_rad
-    xy = np.arange(-n_xy, n_xy + 1) * config.xy_step_m
-    gx, gy, gth = np.meshgrid(xy, xy, yaw, indexing="ij")
-    return np.column_stack([gx.ravel(), gy.ravel(), gth.ravel()])
+    return _box(config.yaw_window_rad, config.yaw_step_rad, config.xy_window_m, config.xy_step_m)
+
+
+def slide_offsets(config: RecoveryConfig) -> np.ndarray:
+    """Offsets (K, 3) of the slide grid (`slide_window_m`) not already in `candidate_offsets`.
+
+    Returns:
+        float64 (K, 3); K = 0 when `slide_window_m` is 0.
+    """
+    if config.slide_window_m <= 0:
+        return np.zeros((0, 3))
+    slide = _box(config.slide_yaw_window_rad, config.yaw_step_rad, config.slide_window_m, config.slide_step_m)
+    # both grids are multiples of their steps: rounding only guards the comparison
+    seen = {tuple(np.round(o, 9)) for o in candidate_offsets(config)}
+    return np.array([o for o in slide if tuple(np.round(o, 9)) not in seen]).reshape(-1, 3)
 
 
 def usable_beams(ranges_m: np.ndarray, matcher: MatcherConfig) -> int:
@@ -103,6 +132,7 @@ class RecoverySearch:
         self.config = config
         self.matcher = matcher
         self.offsets = candidate_offsets(config)
+        self.slide = slide_offsets(config)
         self.n_triggers = 0  # scans searched
         self.n_recovered = 0  # scans where the search was taken
         self.n_improved = 0  # particle results replaced
@@ -142,13 +172,23 @@ class RecoverySearch:
             (N,) bool, True where the particle's result was replaced.
         """
         self.n_triggers += 1
+        improved = self._search(self.offsets, grids, start_poses, res, ranges, cosb, sinb, laser_offset, n_beams, lead)
+        if not improved.any() and len(self.slide):
+            # The yaw and the nearby positions did not explain the scan: try the
+            # positions a corridor slide leaves out of reach, at about the same yaw.
+            improved = self._search(self.slide, grids, start_poses, res, ranges, cosb, sinb, laser_offset, n_beams,
+                                    lead)
+        return improved
+
+    def _search(self, offsets, grids, start_poses, res, ranges, cosb, sinb, laser_offset, n_beams, lead):
+        """One candidate grid: score, climb from the best, take on a clear gain (see `search`)."""
         n = start_poses.shape[0]
-        k = self.offsets.shape[0]
+        k = offsets.shape[0]
         n_starts = min(self.config.starts, k)
         found = []
         found_score = np.empty(n)
         for p in range(n):
-            cand = start_poses[p][None, :] + self.offsets
+            cand = start_poses[p][None, :] + offsets
             score = np.empty(k)
             # In chunks: the matcher's view copies one map table per candidate.
             for a in range(0, k, _CHUNK):

@@ -163,6 +163,17 @@ def test_whole_aces_relation_error_target():
     assert err["trans_err_mean_m"] <= 0.06, err
 
 
+@pytest.mark.slow
+def test_whole_aces_seed_4_corridor_slide_is_taken_back():
+    # Seed 4's filter slides ~1.5 m along the first loop's corridor: 0.078 m without the
+    # recovery's slide grid, 0.050 m with it (BENCHMARKS.md, ten seeds).
+    from cslam.slam_log import recovery_counts
+
+    err, run = whole_log_relation_error("aces", seed=4)
+    assert recovery_counts(run["rbpf"])["recovery_taken"] >= 1
+    assert err["trans_err_mean_m"] <= 0.06, err
+
+
 # ---- configuration -------------------------------------------------------------------------
 def test_profiles_carry_the_shipped_values():
     tb3 = get_profile("turtlebot3")

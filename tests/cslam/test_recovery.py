@@ -13,7 +13,8 @@ from cslam.grid import TiledGrids, returns_of
 from cslam.matcher import ScanMatcher
 from cslam.motion import compose, relative, wrap
 from cslam.rbpf import Rbpf
-from cslam.recovery import RecoverySearch, candidate_offsets, lead_particle, match_fraction, usable_beams
+from cslam.recovery import (RecoverySearch, candidate_offsets, lead_particle, match_fraction, slide_offsets,
+                            usable_beams)
 from cslam.scan import ScanSpec
 from cslam.slam_log import recovery_counts
 from tests.cslam.datasets import whole_log_relation_error
@@ -48,6 +49,50 @@ def test_candidate_grid_and_fraction():
     assert usable_beams(r, MatcherConfig(max_urange_m=80.0, lskip=1)) == 2  # every 2nd beam
     assert np.allclose(match_fraction(np.array([2.0, 3.0]), 4), [0.5, 0.75])
     assert np.all(match_fraction(np.array([2.0]), 0) == 0.0)
+
+
+def test_slide_grid_is_a_wide_position_box_without_the_first():
+    cfg = RecoveryConfig(yaw_window_rad=0.1, yaw_step_rad=0.05, xy_window_m=0.2, xy_step_m=0.1,
+                         slide_window_m=1.0, slide_yaw_window_rad=0.05, slide_step_m=0.2)
+    box = candidate_offsets(cfg)
+    assert np.array_equal(box, candidate_offsets(replace(cfg, slide_window_m=0.0)))  # the first grid as before
+    off = slide_offsets(cfg)
+    # 11 x 11 positions x 3 yaws, less those in the first grid (-0.2, 0, 0.2 per axis x 3 yaws)
+    assert off.shape == (11 * 11 * 3 - 3 * 3 * 3, 3)
+    both = np.round(np.vstack([box, off]), 9)
+    assert len(np.unique(both, axis=0)) == len(both)
+    assert np.any(np.all(np.isclose(off, [1.0, -1.0, 0.05]), axis=1))
+    assert np.allclose(np.unique(off[:, 2]), [-0.05, 0.0, 0.05])
+    assert slide_offsets(replace(cfg, slide_window_m=0.0)).shape == (0, 3)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("slide_step_m", 0.0, "recovery.slide_step_m"),
+    ("slide_window_m", 6.0, "recovery.slide_window_m"),
+])
+def test_slide_grid_bad_config_names_the_field(field, value, message):
+    with pytest.raises(InputError, match=message):
+        config_from_dict({"profile": "sick", "recovery": {field: value}})
+
+
+def test_slide_search_finds_a_pose_1_2_m_along_the_room():
+    # A filter that slid along a corridor: its yaw is right, its position 1.2 m off.
+    g, (r, c, s) = _map_and_scan(SICK, n_particles=2)
+    m = ScanMatcher(MatcherConfig())
+    nb = usable_beams(r, m.config)
+    starts = np.array([TRUE + [1.2, 0.0, 0.01], TRUE + [1.15, 0.1, -0.01]])
+    res = m.match(g, starts, r, c, s)
+    assert np.all(match_fraction(res.score, nb) < 0.6)  # the climb alone fails
+    plain = RecoverySearch(ON, m)
+    assert plain.triggered(res.score, nb)
+    kept = res.poses.copy()
+    assert not plain.search(g, starts, res, r, c, s, (0.0, 0.0, 0.0), nb).any()  # +/- 0.2 m: out of reach
+    assert np.array_equal(kept, res.poses)
+    slide = RecoverySearch(replace(ON, slide_window_m=2.0), m)
+    assert slide.search(g, starts, res, r, c, s, (0.0, 0.0, 0.0), nb).all() and slide.n_recovered == 1
+    err_xy = np.hypot(*(res.poses[:, :2] - TRUE[:2]).T)
+    assert np.all(err_xy < 0.03), err_xy
+    assert np.all(np.rad2deg(np.abs(wrap(res.poses[:, 2] - TRUE[2]))) < 0.5)
 
 
 def test_search_finds_the_pose_a_28_degree_yaw_error_hides():
