@@ -32,10 +32,11 @@ exhaustive search when the local one fails. Here:
 A second grid (`slide_window_m` > 0; on in the sick profile) is tried only
 when the first is not taken: positions up to a couple of metres off at about
 the same yaw (+/- 2 m in 0.2 m steps, +/- 2 deg in 1 deg steps), with the
-same climb and gain test. It is for a filter that slid along a corridor, the axis a corridor's
-scans leave unconstrained: when it comes back to mapped ground its yaw is
-right and its position out of the first grid's reach, and it would build a
-second copy of the corridor (aces' first loop at seeds 2 and 4, 1.1-1.8 m).
+same climb and gain test. It is for a filter that slid along a corridor (the
+axis a corridor's scans leave unconstrained): when it comes back to mapped
+ground its yaw is right and its position out of the first grid's reach, and
+it would build a second copy of the corridor (aces' first loop at seeds 2
+and 4, 1.1-1.8 m; BENCHMARKS.md has the twenty seeds, one made worse).
 A scan whose first search is taken is processed as without the slide grid.
 
 Scans that do not trigger are untouched (the filter's path is bit-identical to

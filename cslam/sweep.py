@@ -435,8 +435,9 @@ def _init_pool_worker(parent_pid: int, numba_threads: int) -> None:
 
     Each run's filter is parallel over its particles (numba, one thread per core by
     default); with several runs side by side that would put workers x cores threads
-    on the cores, and numba's threads then wait on each other (two workers ran each
-    run 1.8-2.0x slower). A run gets cores // workers threads instead.
+    on the cores, and numba's threads then wait on each other (two workers on two
+    cores: 15 % longer runs than with one thread each, EXPERIMENTS.md). A run gets
+    cores // workers threads instead.
     """
     _set_numba_threads(numba_threads)
     _exit_with_parent(parent_pid)
