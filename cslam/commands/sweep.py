@@ -16,7 +16,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", type=Path, help="sweep YAML (see cslam/sweep.py for the keys)")
     p.add_argument("--backend", choices=["local", "ray"], default="local", help="local process pool (default) or Ray")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
-    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: CPU count)")
+    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: CPU count); each run's filter gets "
+                        "cores // workers threads, so 1 worker uses every core too")
     p.add_argument("--limit", type=int, default=None, help="run at most this many new grid points")
     p.add_argument("--runner", choices=["cslam", "synthetic"], default="cslam",
                    help="cslam: a real `cslam run` per grid point (default); synthetic: simulates nothing, "
