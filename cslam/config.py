@@ -205,6 +205,11 @@ class FilterConfig:
         _non_negative("filter.angular_update", self.angular_update)
 
 
+def _grid_poses(yaw_window: float, yaw_step: float, xy_window: float, xy_step: float) -> int:
+    """Poses of a candidate box (`cslam.recovery`): yaws x positions, floor(window / step) each side."""
+    return (2 * int(yaw_window / yaw_step) + 1) * (2 * int(xy_window / xy_step) + 1) ** 2
+
+
 @dataclass(frozen=True)
 class RecoveryConfig:
     """Recovery search for scans the hill climber could not match (not in GMapping).
@@ -261,11 +266,9 @@ class RecoveryConfig:
         _positive("recovery.slide_step_m", self.slide_step_m)
         _int_range("recovery.starts", self.starts, 1, 50)
         _in_range("recovery.min_gain", self.min_gain, 0.0, 1.0)
-        n_yaw = 2 * int(self.yaw_window_rad / self.yaw_step_rad) + 1
-        n = n_yaw * (2 * int(self.xy_window_m / self.xy_step_m) + 1) ** 2
+        n = _grid_poses(self.yaw_window_rad, self.yaw_step_rad, self.xy_window_m, self.xy_step_m)
         if self.slide_window_m > 0:
-            n += (2 * int(self.slide_yaw_window_rad / self.yaw_step_rad) + 1) * (
-                2 * int(self.slide_window_m / self.slide_step_m) + 1) ** 2
+            n += _grid_poses(self.slide_yaw_window_rad, self.yaw_step_rad, self.slide_window_m, self.slide_step_m)
         if n > 200_000:
             raise InputError(f"recovery: {n} candidate poses per particle; widen the steps or narrow the windows")
 

@@ -423,13 +423,6 @@ def _repair_tail(path: Path) -> None:
             os.fsync(f.fileno())
 
 
-def _set_numba_threads(threads: int) -> None:
-    """This process's numba threads: `threads`, within what numba was started with."""
-    import numba
-
-    numba.set_num_threads(max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS))))
-
-
 def _init_pool_worker(parent_pid: int, numba_threads: int) -> None:
     """Pool-worker initializer: the worker's share of the cores, and its end with the sweep.
 
@@ -437,15 +430,19 @@ def _init_pool_worker(parent_pid: int, numba_threads: int) -> None:
     default); with several runs side by side that would put workers x cores threads
     on the cores, and numba's threads then wait on each other (two workers on two
     cores: 15 % longer runs than with one thread each, EXPERIMENTS.md). A run gets
-    cores // workers threads instead.
+    cores // workers threads instead (`pipeline.worker_threads`, within numba's maximum).
     """
-    _set_numba_threads(numba_threads)
+    import numba
+
+    numba.set_num_threads(numba_threads)
     _exit_with_parent(parent_pid)
 
 
 def _run_on_one_core(runner: Runner, job: dict, overrides: dict) -> dict:
     """A Ray task: Ray reserves one CPU per run, so the run's filter uses one thread."""
-    _set_numba_threads(1)
+    import numba
+
+    numba.set_num_threads(1)
     return runner(job, overrides)
 
 
@@ -455,7 +452,7 @@ def _longest_first(todo: list[dict]) -> list[dict]:
     With several runs in parallel, starting the longest first keeps a 600-particle
     run from starting last beside idle cores (longest-processing-time-first).
     """
-    return sorted(todo, key=lambda j: -int(j.get("particles", 0)) * int(j.get("robots", 1)))
+    return sorted(todo, key=lambda j: -int(j["particles"]) * int(j["robots"]))
 
 
 def _exit_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
