@@ -7,7 +7,6 @@ example counts keep the whole file to a few seconds.
 from __future__ import annotations
 
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -37,9 +36,13 @@ def _angdiff(a, b) -> np.ndarray:
     return np.abs(np.angle(np.exp(1j * (np.asarray(a) - np.asarray(b)))))
 
 
-def _tmpfile(name: str) -> Path:
-    # hypothesis re-runs the body many times: a fresh directory per example, not a fixture
-    return Path(tempfile.mkdtemp(prefix="cslam_prop_")) / name
+@pytest.fixture(scope="module")
+def work_dir(tmp_path_factory) -> Path:
+    """One folder for the module's examples, each rewriting its files (hypothesis runs a
+    body many times; mkdtemp per example left thousands of folders behind). pytest
+    removes it with its other temporary folders. Fixture arguments come first: `given`
+    fills the rightmost ones."""
+    return tmp_path_factory.mktemp("prop")
 
 
 # ---------------------------------------------------------------- CARMEN
@@ -103,8 +106,8 @@ def _same(a: dict, b: dict) -> bool:
 
 @FAST
 @given(carmen_logs())
-def test_carmen_valid_logs_round_trip(log: dict) -> None:
-    path = _tmpfile("prop.clf")
+def test_carmen_valid_logs_round_trip(work_dir: Path, log: dict) -> None:
+    path = work_dir / "prop.clf"
     path.write_text(log["text"])
     data = read_carmen(path)
     assert data.skipped_lines == 0 and len(data.readings) == len(log["t"])
@@ -159,13 +162,13 @@ def corruptions(draw, log: dict) -> tuple[str, int]:
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
-def test_carmen_corrupted_line_same_values_or_line_numbered_error(data) -> None:
+def test_carmen_corrupted_line_same_values_or_line_numbered_error(work_dir: Path, data) -> None:
     log = data.draw(carmen_logs())
-    good = _tmpfile("good.clf")
+    good = work_dir / "good.clf"
     good.write_text(log["text"])
     reference = _values(read_carmen(good))
     text, lineno = data.draw(corruptions(log))
-    bad = _tmpfile("bad.clf")
+    bad = work_dir / "bad.clf"
     bad.write_bytes(text.encode("utf-8"))
     try:
         parsed = read_carmen(bad)
@@ -178,11 +181,11 @@ def test_carmen_corrupted_line_same_values_or_line_numbered_error(data) -> None:
 
 @FAST
 @given(carmen_logs(), st.data())
-def test_carmen_corrupted_tag_only_drops_that_line(log: dict, data) -> None:
+def test_carmen_corrupted_tag_only_drops_that_line(work_dir: Path, log: dict, data) -> None:
     lines = log["text"].splitlines()
     idx = data.draw(st.sampled_from([i - 1 for i in log["laser_linenos"]]))
     lines[idx] = "X" + lines[idx]
-    path = _tmpfile("tag.clf")
+    path = work_dir / "tag.clf"
     path.write_text("\n".join(lines) + "\n")
     if len(log["laser_linenos"]) == 1:
         with pytest.raises(InputError, match="no laser lines"):
@@ -213,10 +216,10 @@ def test_carmen_rejects_what_strtod_would_misread(tmp_path: Path) -> None:
 @FAST
 @given(st.lists(st.tuples(st.integers(1, 10**6), st.floats(-1e4, 1e4), st.floats(-1e4, 1e4),
                           st.floats(-50.0, 50.0)), min_size=1, max_size=30))
-def test_tum_write_read_round_trip(rows) -> None:
+def test_tum_write_read_round_trip(work_dir: Path, rows) -> None:
     t = 1000.0 + np.cumsum([r[0] for r in rows]) / 1e6
     poses = np.array([[r[1], r[2], r[3]] for r in rows])
-    path = _tmpfile("traj.tum")
+    path = work_dir / "traj.tum"
     write_tum(path, t, poses)
     t2, poses2 = read_tum(path)
     np.testing.assert_allclose(t2, t, atol=5e-7, rtol=0)
