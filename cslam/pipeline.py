@@ -131,6 +131,9 @@ class CslamPipeline:
         self.link = Link(config.link or LinkConfig(), np.random.default_rng(self._seed + 99))
         self._received: dict[str, Snapshot] = {}
         self._positions: dict[str, np.ndarray] = {}
+        # (agent a, agent b) -> the last accepted transform of b's map into a's
+        # (a before b in `agents`): tried again at every later merge
+        self._accepted_pairs: dict[tuple[str, str], np.ndarray] = {}
 
     # -- the step, as pseudocode ---------------------------------------------------
     def step(self, observations: dict, t: float, positions: dict | None = None) -> MergeRecord | None:
@@ -224,17 +227,34 @@ class CslamPipeline:
         return dict(self._received)
 
     def merge(self, t: float) -> MergeRecord | None:
-        """Merge the latest maps the merger host has received (no start poses given)."""
+        """Merge the latest maps the merger host has received (no start poses given).
+
+        A robot's map keeps its frame (its start pose) for the whole run, so an
+        alignment accepted at one exchange is tried again at the later ones,
+        beside the search's own hypotheses and judged like them: the search
+        starts afresh on every pair and can miss, on grown maps, what it found
+        before (loop, lds01_worst, seed 0: accepted at 7 of 16 exchanges, the
+        last one refused, with the truth's acceptance index 0.9997 on the final
+        maps and none of its 12 hypotheses near it).
+        """
         from cslam.merge.api import merge_maps
 
         snaps = self._exchange(t)
         names = [a for a in self.agents if a in snaps and snaps[a].n_processed > 0]
         if len(names) < 2:
             return None
+        priors = {
+            (i, j): self._accepted_pairs[(a, b)]
+            for i, a in enumerate(names) for j, b in enumerate(names)
+            if i < j and (a, b) in self._accepted_pairs
+        }
         result = merge_maps(
             [snaps[a].map for a in names], names, method=self.config.merge_method,
-            rng=np.random.default_rng(self._seed + 7 + len(self.merges)),
+            rng=np.random.default_rng(self._seed + 7 + len(self.merges)), prior_pairs=priors,
         )
+        for (i, j), pair in result.pairs.items():
+            if pair.accepted:
+                self._accepted_pairs[(names[i], names[j])] = np.array(pair.transform, dtype=np.float64)
         n_acc = sum(1 for tr in result.transforms if tr.accepted) - 1  # the reference is trivially "accepted"
         rec = MergeRecord(t=float(t), result=result, n_accepted=max(n_acc, 0))
         if self.merges:

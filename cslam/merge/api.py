@@ -19,7 +19,7 @@ Either way a rejected pair reports "no reliable overlap yet" and fuses nothing.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -134,6 +134,7 @@ def merge_pair(
     rng: np.random.Generator | None = None,
     *,
     feature_kinds: Sequence[str] = ("orb",),
+    prior_hypotheses: Sequence[np.ndarray] = (),
 ) -> PairResult:
     """Estimate the transform of B into A's frame, without a known start pose.
 
@@ -142,18 +143,29 @@ def merge_pair(
         method: "ours" or "mexplore".
         rng: seeded generator for RANSAC (default: seed 0).
         feature_kinds: feature detectors whose RANSAC hypotheses join the search's.
+        prior_hypotheses: transforms (dx, dy, dyaw) B -> A to try besides the
+            search's, e.g. this pair's alignment accepted at an earlier map
+            exchange (the frames of two robots' maps do not move). They are
+            ranked, refined and judged as the search's own: a prior is never
+            accepted on the strength of having been accepted before. The
+            m-explore method ignores them.
 
     Returns:
         The PairResult; `accepted` False with reason "no reliable overlap yet"
         (and detail) when no hypothesis passes verification.
 
     Raises:
-        InputError: an unknown method, or an empty or non-finite map.
+        InputError: an unknown method, an empty or non-finite map, a prior
+            hypothesis that is not 3 finite numbers.
     """
     if method not in METHODS:
         raise InputError(f"merge: --method must be one of {METHODS}, got {method!r}")
     _check_map(grid_a, "map A")
     _check_map(grid_b, "map B")
+    priors = [np.asarray(t, dtype=np.float64).reshape(-1) for t in prior_hypotheses]
+    for t in priors:
+        if t.shape != (3,) or not np.isfinite(t).all():
+            raise InputError(f"merge: a prior hypothesis must be 3 finite numbers (dx, dy, dyaw), got {t!r}")
     rng = rng if rng is not None else np.random.default_rng(0)
     grid_b = resample(grid_b, grid_a.resolution_m)
     verifier = verify.Verifier(grid_a, grid_b)
@@ -169,6 +181,7 @@ def merge_pair(
     hyps = [t for t, _ in search.search_hypotheses(grid_a, grid_b)]
     for kind in feature_kinds:
         hyps += _feature_hypotheses(grid_a, grid_b, kind, rng)
+    hyps += priors
     if not hyps:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no walls to align")
     # rank every hypothesis on a quarter of B's cells; the refined few get the full check
@@ -452,6 +465,7 @@ def merge_maps(
     method: str = "ours",
     reference: int = 0,
     rng: np.random.Generator | None = None,
+    prior_pairs: Mapping[tuple[int, int], np.ndarray] | None = None,
 ) -> MergeResult:
     """Merge N maps into the reference map's frame.
 
@@ -460,8 +474,15 @@ def merge_maps(
     (an inconsistent cycle drops its weakest edge and the tree is rebuilt).
     Maps not connected to the reference stay out of the fused map.
 
+    Args:
+        prior_pairs: {(i, j): transform of map j into map i's frame} to try
+            for that pair besides the search's hypotheses (`merge_pair`'s
+            `prior_hypotheses`; i < j), e.g. the alignments an earlier merge
+            of these robots accepted. Ignored by the m-explore method.
+
     Raises:
-        InputError: fewer than one map, a bad reference, names of the wrong length.
+        InputError: fewer than one map, a bad reference, names of the wrong
+            length, a prior for a pair that is not (i, j) with i < j < N.
     """
     from cslam.merge import multi
 
@@ -478,10 +499,15 @@ def merge_maps(
         _check_map(g, name)
     res = grids[reference].resolution_m
     grids = [resample(g, res) for g in grids]
+    prior_pairs = dict(prior_pairs or {})
+    for key in prior_pairs:
+        if not (isinstance(key, tuple) and len(key) == 2 and 0 <= key[0] < key[1] < n):
+            raise InputError(f"merge: prior for pair {key!r}: need (i, j) with 0 <= i < j < {n}")
     pairs: dict[tuple[int, int], PairResult] = {}
     for i in range(n):
         for j in range(i + 1, n):
-            pairs[(i, j)] = merge_pair(grids[i], grids[j], method=method, rng=rng)
+            prior = [prior_pairs[(i, j)]] if (i, j) in prior_pairs and method == "ours" else []
+            pairs[(i, j)] = merge_pair(grids[i], grids[j], method=method, rng=rng, prior_hypotheses=prior)
     centroids = [render.points_of(g.known(), g).mean(axis=0) for g in grids]
     to_ref, parent_edge, inconsistent = multi.spanning_alignment(n, pairs, reference, centroids)
     fused = fuse.fuse(grids, to_ref, reference)
