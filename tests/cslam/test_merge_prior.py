@@ -75,3 +75,94 @@ def test_prior_for_a_pair_that_is_not_one_is_refused(key):
     a, b = _loop_maps()
     with pytest.raises(InputError, match="prior for pair"):
         api.merge_maps([a, b], prior_pairs={key: LOOP_TRUTH})
+
+
+# --- `cslam merge --prior`: a run's or an earlier merge's transforms.json -------------
+
+
+def _run_layout(tmp_path):
+    """The loop maps laid out as `cslam run` writes them: robot_N/map.yaml."""
+    from cslam.io.mapserver import save_map
+
+    paths = []
+    for name, m in zip(("robot_0", "robot_1"), _loop_maps()):
+        (tmp_path / name).mkdir()
+        paths.append(save_map(tmp_path / name / "map.yaml", m))
+    return paths
+
+
+def _transforms(tmp_path, entries):
+    import json
+
+    p = tmp_path / "prior.json"
+    p.write_text(json.dumps(entries))
+    return p
+
+
+def _placed(name, t, accepted=True):
+    return {"name": name, "dx": float(t[0]), "dy": float(t[1]), "dyaw": float(t[2]), "confidence": 0.9,
+            "acceptance_index": 0.99, "accepted": accepted}
+
+
+def test_merge_command_names_run_maps_by_folder_and_takes_a_prior(tmp_path):
+    import json
+
+    from cslam.cli import main
+
+    paths = _run_layout(tmp_path)
+    assert main(["merge", *map(str, paths), "--out", str(tmp_path / "plain")]) == 0
+    plain = json.loads((tmp_path / "plain" / "transforms.json").read_text())
+    assert [e["name"] for e in plain] == ["robot_0", "robot_1"] and not plain[1]["accepted"]
+    # the reference placed away from the origin: the prior is the relative alignment
+    ref = np.array([1.0, -2.0, 0.3])
+    prior = _transforms(tmp_path, [_placed("robot_0", ref), _placed("robot_1", tf.compose(ref, LOOP_TRUTH))])
+    assert main(["merge", *map(str, paths), "--prior", str(prior), "--out", str(tmp_path / "again")]) == 0
+    again = json.loads((tmp_path / "again" / "transforms.json").read_text())
+    assert again[1]["accepted"]
+    rot, trans = tf.error(np.array([again[1][k] for k in ("dx", "dy", "dyaw")]), LOOP_TRUTH, np.zeros(2))
+    assert np.rad2deg(rot) < 1.0 and trans < 0.10
+    assert json.loads((tmp_path / "again" / "metrics.json").read_text())["prior_pairs"] == 1
+
+
+def test_merge_command_prior_of_an_unaccepted_map_is_not_used(tmp_path):
+    import json
+
+    from cslam.cli import main
+
+    paths = _run_layout(tmp_path)
+    prior = _transforms(tmp_path, [_placed("robot_0", np.zeros(3)), _placed("robot_1", LOOP_TRUTH, accepted=False)])
+    assert main(["merge", *map(str, paths), "--prior", str(prior), "--out", str(tmp_path / "o")]) == 0
+    assert json.loads((tmp_path / "o" / "metrics.json").read_text())["prior_pairs"] == 0
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("{not json", "not valid JSON"),
+        ('{"name": "robot_0"}', "expected a list"),
+        ('[{"name": "robot_0", "dx": 0, "dy": 0, "accepted": true}]', "entry 0 has no field 'dyaw'"),
+        ('[{"name": "robot_0", "dx": "a", "dy": 0, "dyaw": 0, "accepted": true}]', "must be finite numbers"),
+        ('[{"name": "robot_0", "dx": NaN, "dy": 0, "dyaw": 0, "accepted": true}]', "must be finite numbers"),
+    ],
+)
+def test_merge_command_bad_prior_file_is_one_clear_error(tmp_path, capsys, content, message):
+    from cslam.cli import main
+
+    paths = _run_layout(tmp_path)
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    assert main(["merge", *map(str, paths), "--prior", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and message in err, err
+    assert not (tmp_path / "o").exists()  # refused before anything was written
+
+
+def test_merge_command_refuses_names_that_repeat_both_ways(tmp_path):
+    from cslam.cli import main
+    from cslam.io.mapserver import save_map
+
+    a, b = _loop_maps()
+    for d in ("x/robot", "y/robot"):
+        (tmp_path / d).mkdir(parents=True)
+    pa, pb = save_map(tmp_path / "x/robot/map.yaml", a), save_map(tmp_path / "y/robot/map.yaml", b)
+    assert main(["merge", str(pa), str(pb), "--out", str(tmp_path / "o")]) == 2
