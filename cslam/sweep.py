@@ -528,6 +528,7 @@ def summarize(rows: list[dict], out: Path) -> dict:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     out = Path(out)
     ok = [r for r in rows if r.get("status") == "ok"]
@@ -597,9 +598,13 @@ def summarize(rows: list[dict], out: Path) -> dict:
     axes[0].set_ylabel("merged map error (m)")
     axes[1].set_ylabel("loops closed (count)")
     axes[2].set_ylabel("merge success rate")
+    particle_counts = sorted({t["particles"] for t in table})
     for ax in axes:
         ax.set_xlabel("particles")
         ax.set_xscale("log")
+        # the grid's own counts as ticks: the log axis's minor labels (3x10^1, 4x10^1, ...) overlap
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xticks(particle_counts, [str(p) for p in particle_counts])
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "sweep_plots.png", dpi=110)
