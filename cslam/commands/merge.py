@@ -125,6 +125,8 @@ def prior_pairs(path: Path, names: list[str]) -> dict:
         entries = json.loads(Path(path).read_text())
     except FileNotFoundError:
         raise InputError(f"{path}: no such file (--prior wants a transforms.json)") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read it ({exc.strerror})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(entries, list):

@@ -157,6 +157,19 @@ def test_merge_command_bad_prior_file_is_one_clear_error(tmp_path, capsys, conte
     assert not (tmp_path / "o").exists()  # refused before anything was written
 
 
+@pytest.mark.parametrize("kind", ["missing", "folder"])
+def test_merge_command_unreadable_prior_is_one_clear_error(tmp_path, capsys, kind):
+    from cslam.cli import main
+
+    paths = _run_layout(tmp_path)
+    prior = tmp_path / "prior.json"
+    if kind == "folder":
+        prior.mkdir()
+    assert main(["merge", *map(str, paths), "--prior", str(prior), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(prior) in err and ("no such file" in err or "cannot read" in err), err
+
+
 def test_merge_command_refuses_names_that_repeat_both_ways(tmp_path):
     from cslam.cli import main
     from cslam.io.mapserver import save_map
