@@ -27,7 +27,8 @@ def test_search_alone_misses_the_loop_pair():
     # the premise of the next test: on these maps the search proposes no hypothesis near the truth
     a, b = _loop_maps()
     res = api.merge_pair(a, b)
-    assert not res.accepted, res.transform
+    # if a better search now finds it, the prior tests below need another such pair
+    assert not res.accepted, f"the search alone now merges this pair ({res.transform}): pick another for the prior tests"
     assert api.verify.Verifier(a, b).check(LOOP_TRUTH).acceptance_index > 0.999
 
 
