@@ -27,7 +27,6 @@ neither.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -35,6 +34,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from cslam.errors import InputError
+from cslam.io.jsonfile import read_json
 
 FORMAT = "cslam-ann-data/1"
 DATA_FILE = "data.npz"
@@ -156,10 +156,7 @@ def load_dataset(path: Path) -> AnnDataset:
     for p in (mpath, dpath):
         if not p.is_file():
             raise InputError(f"{p}: no such file (a data set folder holds {DATA_FILE} and {MANIFEST_FILE})")
-    try:
-        manifest = json.loads(mpath.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{mpath}: not valid JSON ({exc})") from None
+    manifest = read_json(mpath)
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise InputError(f"{mpath}: field 'format' must be {FORMAT!r}")
     worlds = manifest.get("worlds")

@@ -10,7 +10,6 @@ tensors is refused, never executed.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from cslam.ann.model import MlpConfig
 from cslam.errors import InputError
+from cslam.io.jsonfile import read_json
 
 FORMAT = "cslam-ann/1"
 WEIGHTS_FILE = "model.pt"
@@ -69,10 +69,7 @@ def load_config(model_dir: Path) -> tuple[dict[str, Any], MlpConfig]:
     path = Path(model_dir) / CONFIG_FILE
     if not path.is_file():
         raise InputError(f"{path}: no such model config (a model folder holds {WEIGHTS_FILE} and {CONFIG_FILE})")
-    try:
-        config = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    config = read_json(path)
     if not isinstance(config, dict):
         raise InputError(f"{path}: expected a JSON object")
     if config.get("format") != FORMAT:

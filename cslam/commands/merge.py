@@ -115,20 +115,17 @@ def prior_pairs(path: Path, names: list[str]) -> dict:
     Raises:
         InputError: the file is missing or not such a list (the entry and field named).
     """
-    import json
-
     import numpy as np
 
+    from cslam.io.jsonfile import read_json
     from cslam.merge import transform as tf
 
     try:
-        entries = json.loads(Path(path).read_text())
+        entries = read_json(path)
     except FileNotFoundError:
         raise InputError(f"{path}: no such file (--prior wants a transforms.json)") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot read it ({exc.strerror})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(entries, list):
         raise InputError(f"{path}: expected a list of transforms, one per map")
     placed: dict[str, np.ndarray] = {}
