@@ -506,7 +506,7 @@ def merge_maps(
     pairs: dict[tuple[int, int], PairResult] = {}
     for i in range(n):
         for j in range(i + 1, n):
-            prior = [prior_pairs[(i, j)]] if (i, j) in prior_pairs and method == "ours" else []
+            prior = [prior_pairs[(i, j)]] if (i, j) in prior_pairs else []  # merge_pair's m-explore ignores it
             pairs[(i, j)] = merge_pair(grids[i], grids[j], method=method, rng=rng, prior_hypotheses=prior)
     centroids = [render.points_of(g.known(), g).mean(axis=0) for g in grids]
     to_ref, parent_edge, inconsistent = multi.spanning_alignment(n, pairs, reference, centroids)
