@@ -35,6 +35,7 @@ import cv2
 import numba
 import numpy as np
 
+from cslam.errors import InputError
 from cslam.maps import OccupancyMap
 from cslam.merge import transform as tf
 from cslam.merge.verify import Verifier
@@ -667,15 +668,25 @@ def _bin_name(lo: float, hi: float) -> str:
     return "none" if hi == 0 else f"{int(lo * 100)}-{int(hi * 100)}%"
 
 
+ORACLE = "oracle"  # pseudo-method of run_benchmark: ours with the truth injected
+
+
 def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "mexplore"), seed: int = 0, progress: Callable | None = None, bins: Sequence[tuple[float, float]] = OVERLAP_BINS) -> dict:
     """Score merge methods on `pairs`, all in this run.
+
+    Args:
+        methods: "ours", "mexplore", and "oracle" (ours with the true transform
+            among its hypotheses, judged like the rest: the verification's ceiling).
 
     Returns:
         {"rows": [per pair and method], "summary": {method: figures}}.
     """
-    from cslam.merge.api import merge_pair
+    from cslam.merge.api import METHODS, merge_pair
 
     methods = list(methods)
+    for method in methods:
+        if method != ORACLE and method not in METHODS:
+            raise InputError(f"merge benchmark: unknown method {method!r} (known: {', '.join(METHODS + (ORACLE,))})")
     rows = []
     it = progress(pairs) if progress else pairs
     for pair in it:
@@ -685,7 +696,14 @@ def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "m
         for method in methods:
             rng = np.random.default_rng([seed, pair.pair_id])
             t0, c0 = time.perf_counter(), time.process_time()
-            res = merge_pair(pair.map_a, pair.map_b, method=method, rng=rng)
+            if method == ORACLE:
+                # The truth (the alignment the maps support, where known) joins the search's
+                # hypotheses and is judged like them: what the verification accepts when the
+                # search misses nothing. Pairs ours fails and this passes are search misses.
+                truth = pair.map_b_to_a if pair.map_b_to_a is not None else pair.true_b_to_a
+                res = merge_pair(pair.map_a, pair.map_b, method="ours", rng=rng, prior_hypotheses=[truth])
+            else:
+                res = merge_pair(pair.map_a, pair.map_b, method=method, rng=rng)
             ms = (time.perf_counter() - t0) * 1000.0
             cpu_ms = (time.process_time() - c0) * 1000.0
             rot_err, trans_err = tf.error(res.transform, pair.true_b_to_a, centroid)
@@ -846,7 +864,7 @@ def run_suite(
             r["set"] = name
         result[name] = sub
     if growth:
-        result["time_growth"] = time_growth(methods, seed=seed)
+        result["time_growth"] = time_growth([m for m in methods if m != ORACLE], seed=seed)
     return result
 
 
@@ -860,7 +878,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="map-merging benchmark: ours vs the m-explore baseline")
     ap.add_argument("--pairs", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--methods", default="ours,mexplore")
+    ap.add_argument("--methods", default="ours,mexplore",
+                    help="comma-separated: ours, mexplore, oracle (ours with the truth injected)")
     ap.add_argument("--no-growth", action="store_true", help="skip the time-vs-map-size sweep")
     ap.add_argument("--world-pairs", type=int, default=0, help="also this many pairs from the shipped worlds' rasters")
     ap.add_argument("--rbpf", action="store_true", help="also pairs of RBPF maps from short simulated runs (cached)")
@@ -873,9 +892,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         seeds = [int(v) for v in args.rbpf_seeds.split(",") if v.strip()]
     except ValueError:
         ap.error(f"--rbpf-seeds: integers separated by commas, got {args.rbpf_seeds!r}")
+    from cslam.merge.api import METHODS
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m != ORACLE and m not in METHODS]
+    if unknown or not methods:
+        ap.error(f"--methods: known are {', '.join(METHODS + (ORACLE,))}, got {args.methods!r}")
     out = prepare_out(args.out)
     cache = args.rbpf_cache or out / "rbpf_maps"
-    result = run_suite(args.pairs, args.seed, [m.strip() for m in args.methods.split(",")], growth=not args.no_growth,
+    result = run_suite(args.pairs, args.seed, methods, growth=not args.no_growth,
                        world_pairs=args.world_pairs, rbpf=args.rbpf, rbpf_seeds=seeds, rbpf_cache_dir=cache,
                        twins=args.twin_pairs)
     rows = result.pop("rows")

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from cslam.errors import InputError
 from cslam.maps import OccupancyMap
 from cslam.merge.benchmark import generate_pairs
 from cslam.merge.verify import Verifier
@@ -76,3 +78,19 @@ def test_lab_pair_whose_truth_was_crowded_out_by_contacts_now_merges():
     row = run_benchmark([pairs[8]], methods=["ours"], seed=0)["rows"][0]
     assert row["kind"] == "overlap"
     assert row["accepted"] and row["success"], row
+
+
+def test_benchmark_oracle_tells_a_search_miss_from_a_refusal():
+    # World-raster pair 6 (lab, 41 % overlap): every hypothesis of the search is a
+    # contact, so ours refuses it; with the truth injected (the "oracle" pseudo-method)
+    # the verification accepts it, which marks the failure as the search's.
+    from cslam.merge.benchmark import run_benchmark
+
+    pairs = generate_pairs(100, 0, plan_source="worlds", worlds=("lab", "loop", "maze", "office"))
+    rows = {r["method"]: r for r in run_benchmark([pairs[6]], methods=["ours", "oracle"], seed=0)["rows"]}
+    assert rows["ours"]["kind"] == "overlap" and rows["ours"]["overlap"] >= 0.3
+    assert not rows["ours"]["accepted"], rows["ours"]
+    assert "shares free space" in rows["ours"]["reason"], rows["ours"]
+    assert rows["oracle"]["success"], rows["oracle"]
+    with pytest.raises(InputError, match="unknown method"):
+        run_benchmark([pairs[6]], methods=["best"], seed=0)
