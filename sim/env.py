@@ -80,6 +80,13 @@ DEFAULT_CFG: dict[str, Any] = {
     "render_px_per_m": 80.0,
     "kinematic_raycast": "2d",  # kinematic mode's rays: "2d" (sim.raycast2d, fast) or "bullet" (rayTestBatch)
     "faults": None,  # scheduled faults (sim.faults.FaultSchedule.from_config): robot_failures, sensor, wheel_slip
+    # Placement error of each robot at reset, uniform in +/- these (default 0: exactly at the
+    # spawn, as every figure in EXPERIMENTS.md was made). The worlds are drawn on a 5 cm
+    # lattice and a map's origin is its robot's start, so an exact spawn puts every wall
+    # face on a cell border and every wall along a grid axis, which no real start does
+    # (EXPERIMENTS.md, "Start poses off the world's lattice").
+    "spawn_jitter_m": 0.0,
+    "spawn_jitter_deg": 0.0,
 }
 
 
@@ -193,6 +200,10 @@ class CslamParallelEnv(ParallelEnv):
         if self.n_substeps < 1:
             raise SimInputError("env cfg: fewer than one physics substep per control step")
         self.physics_dt_s = self.control_dt_s / self.n_substeps
+        for key, limit in (("spawn_jitter_m", 0.2), ("spawn_jitter_deg", 10.0)):
+            v = self.cfg[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= float(v) <= limit:
+                raise SimInputError(f"env cfg {key} must be a number in [0, {limit}], got {v!r}")
         if self.cfg["kinematic_raycast"] not in ("2d", "bullet"):
             raise SimInputError(f"env cfg kinematic_raycast must be '2d' or 'bullet', got {self.cfg['kinematic_raycast']!r}")
         max_steps = self.cfg["max_steps"]
@@ -296,8 +307,8 @@ class CslamParallelEnv(ParallelEnv):
         self._fault_rngs = []
         for i, r_rng in enumerate(per_robot):
             # The fourth child (faults) leaves the first three streams as they were.
-            odom_rng, unit_rng, noise_rng, fault_rng = r_rng.spawn(4)
-            robot = DiffDriveRobot(cid, self.robot_desc, np.asarray(self.world_spec.spawns[i], dtype=np.float64),
+            odom_rng, unit_rng, noise_rng, fault_rng, place_rng = r_rng.spawn(5)
+            robot = DiffDriveRobot(cid, self.robot_desc, self._placed(self.world_spec.spawns[i], place_rng),
                                    kinematic=bool(self.cfg["kinematic"]), odom_noise=self._odom_noise, rng=odom_rng)
             agent = f"robot_{i}"
             if agent in self._slip_agents:
@@ -324,6 +335,13 @@ class CslamParallelEnv(ParallelEnv):
         self._trails = [Trail(20000) for _ in self._robots]
         for trail, r in zip(self._trails, self._robots):
             trail.append(r.true_pose())
+
+    def _placed(self, spawn, rng: np.random.Generator) -> np.ndarray:
+        """The spawn pose moved by the placement error (`spawn_jitter_m`, `spawn_jitter_deg`)."""
+        j_m = float(self.cfg["spawn_jitter_m"])
+        j_rad = np.deg2rad(float(self.cfg["spawn_jitter_deg"]))
+        d = rng.uniform(-1.0, 1.0, 3) * np.array([j_m, j_m, j_rad])
+        return np.asarray(spawn, dtype=np.float64) + d
 
     def _slip_filter(self, agent: str):
         """The encoder filter of one robot: wheel slip at the current substep's time."""

@@ -627,3 +627,29 @@ def test_kinematic_raycast_bullet_and_2d_agree(make):
         assert np.mean(np.abs(t_fast[finite] - t_ref[finite]) <= 1e-3) >= 0.99
     with pytest.raises(SimInputError, match="kinematic_raycast"):
         parallel_env(num_robots=1, kinematic=True, kinematic_raycast="gpu")
+
+
+def test_spawn_jitter_places_robots_off_the_spawn_within_bounds_and_repeats(make):
+    # Default: exactly at the world's spawns (every documented run was made so).
+    env = make(num_robots=2, kinematic=True, noise=False)
+    _, infos = env.reset(seed=4)
+    spawns = np.array([np.asarray(s, dtype=np.float64) for s in env.world_spec.spawns[:2]])
+    exact = np.array([infos[a]["pose"] for a in env.agents])
+    np.testing.assert_allclose(exact, spawns, atol=1e-6)
+    poses = []
+    for _ in range(2):
+        env = make(num_robots=2, kinematic=True, noise=False, spawn_jitter_m=0.025, spawn_jitter_deg=1.0)
+        _, infos = env.reset(seed=4)
+        poses.append(np.array([infos[a]["pose"] for a in env.agents]))
+    np.testing.assert_array_equal(poses[0], poses[1])  # same seed, same placement
+    d = poses[0] - spawns
+    d[:, 2] = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    assert np.all(np.abs(d[:, :2]) <= 0.025 + 1e-6) and np.all(np.abs(d[:, 2]) <= np.deg2rad(1.0) + 1e-6)
+    assert np.all(np.abs(d[:, :2]).max(axis=1) > 1e-4)  # moved off the lattice
+    env = make(num_robots=2, kinematic=True, noise=False, spawn_jitter_m=0.025, spawn_jitter_deg=1.0)
+    _, infos = env.reset(seed=5)
+    assert not np.allclose(np.array([infos[a]["pose"] for a in env.agents]), poses[0])
+    for key, bad in (("spawn_jitter_m", -0.01), ("spawn_jitter_m", 0.5), ("spawn_jitter_deg", "1"),
+                     ("spawn_jitter_deg", float("nan"))):
+        with pytest.raises(SimInputError, match=key):
+            parallel_env(num_robots=1, **{key: bad})
