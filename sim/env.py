@@ -306,7 +306,7 @@ class CslamParallelEnv(ParallelEnv):
         units, noise_rngs = [], []
         self._fault_rngs = []
         for i, r_rng in enumerate(per_robot):
-            # The fourth child (faults) leaves the first three streams as they were.
+            # Children added later go last (faults fourth, placement fifth), so the earlier streams stay as they were.
             odom_rng, unit_rng, noise_rng, fault_rng, place_rng = r_rng.spawn(5)
             robot = DiffDriveRobot(cid, self.robot_desc, self._placed(self.world_spec.spawns[i], place_rng),
                                    kinematic=bool(self.cfg["kinematic"]), odom_noise=self._odom_noise, rng=odom_rng)
@@ -340,8 +340,10 @@ class CslamParallelEnv(ParallelEnv):
         """The spawn pose moved by the placement error (`spawn_jitter_m`, `spawn_jitter_deg`)."""
         j_m = float(self.cfg["spawn_jitter_m"])
         j_rad = np.deg2rad(float(self.cfg["spawn_jitter_deg"]))
-        d = rng.uniform(-1.0, 1.0, 3) * np.array([j_m, j_m, j_rad])
-        return np.asarray(spawn, dtype=np.float64) + d
+        pose = np.asarray(spawn, dtype=np.float64) + rng.uniform(-1.0, 1.0, 3) * np.array([j_m, j_m, j_rad])
+        if j_rad > 0.0:
+            pose[2] = (pose[2] + np.pi) % (2.0 * np.pi) - np.pi
+        return pose
 
     def _slip_filter(self, agent: str):
         """The encoder filter of one robot: wheel slip at the current substep's time."""
