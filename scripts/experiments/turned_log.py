@@ -1,0 +1,46 @@
+"""Relation error of a CARMEN log with the filter's start heading turned (the grid turned against the building).
+
+Relations are relative, so a turned start changes only how the building's walls lie
+on the map's grid. Same reading as `cslam slam-log LOG --particles 30` otherwise.
+
+    NUMBA_NUM_THREADS=1 python scripts/experiments/turned_log.py ../shared/datasets/aces/aces.clf \
+        ../shared/datasets/aces/aces.relations --angle 2 --seed 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from cslam.config import get_profile
+from cslam.io.logs import read_log
+from cslam.rbpf import Rbpf
+from cslam.relations import load_relations, relation_error
+from cslam.trajectory import poses_at_readings
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("log")
+    ap.add_argument("relations")
+    ap.add_argument("--angle", type=float, default=0.0, help="start heading, deg (0: as slam-log)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--particles", type=int, default=30)
+    ap.add_argument("--profile", default="sick")
+    args = ap.parse_args()
+    log = read_log(args.log)
+    f = Rbpf(log.spec, get_profile(args.profile).with_particles(args.particles), np.random.default_rng(args.seed),
+             initial_pose=(0.0, 0.0, np.deg2rad(args.angle)))
+    for r in log.readings:
+        f.update(r.odom_pose, r.ranges_m, r.t)
+    idx, _, poses_k = f.trajectory_of(f.best_particle)
+    poses = poses_at_readings(f.scan_odometry(), idx, poses_k, f.reading_times())
+    e = relation_error(f.reading_times(), poses, load_relations(args.relations))
+    print(json.dumps({"angle_deg": args.angle, "seed": args.seed, "trans_err_mean_m": e["trans_err_mean_m"],
+                      "rot_err_mean_deg": e["rot_err_mean_deg"]}))
+
+
+if __name__ == "__main__":
+    main()
