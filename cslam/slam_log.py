@@ -20,7 +20,8 @@ from cslam.rbpf import Rbpf
 from cslam.trajectory import poses_at_readings
 
 
-def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: bool = True) -> dict:
+def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: bool = True,
+               initial_pose=(0.0, 0.0, 0.0)) -> dict:
     """Feed every reading to a new Rbpf.
 
     Args:
@@ -29,6 +30,8 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
         config: filter parameters.
         seed: seed of the filter's generator.
         progress: tqdm bar on stderr.
+        initial_pose: the filter's start pose in its map frame (a heading other
+            than 0 turns the map's grid against the building).
     Returns:
         dict with the filter (`rbpf`), `t` (N,), `poses` (N, 3) and timing figures.
     """
@@ -36,7 +39,7 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
 
     if len(readings) == 0:
         raise ValueError("slam-log: the log holds no laser readings")
-    f = Rbpf(spec, config, np.random.default_rng(seed), initial_pose=(0.0, 0.0, 0.0))
+    f = Rbpf(spec, config, np.random.default_rng(seed), initial_pose=initial_pose)
     t0 = time.perf_counter()
     c0 = time.process_time()
     for r in progress_bar(readings, desc="slam", unit="scan", enabled=progress, mininterval_s=1.0):

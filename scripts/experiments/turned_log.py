@@ -16,9 +16,8 @@ import numpy as np
 
 from cslam.config import get_profile
 from cslam.io.logs import read_log
-from cslam.rbpf import Rbpf
 from cslam.relations import load_relations, relation_error
-from cslam.trajectory import poses_at_readings
+from cslam.slam_log import run_filter
 
 
 def main() -> None:
@@ -31,13 +30,9 @@ def main() -> None:
     ap.add_argument("--profile", default="sick")
     args = ap.parse_args()
     log = read_log(args.log)
-    f = Rbpf(log.spec, get_profile(args.profile).with_particles(args.particles), np.random.default_rng(args.seed),
-             initial_pose=(0.0, 0.0, np.deg2rad(args.angle)))
-    for r in log.readings:
-        f.update(r.odom_pose, r.ranges_m, r.t)
-    idx, _, poses_k = f.trajectory_of(f.best_particle)
-    poses = poses_at_readings(f.scan_odometry(), idx, poses_k, f.reading_times())
-    e = relation_error(f.reading_times(), poses, load_relations(args.relations))
+    run = run_filter(log.readings, log.spec, get_profile(args.profile).with_particles(args.particles), seed=args.seed,
+                     progress=False, initial_pose=(0.0, 0.0, np.deg2rad(args.angle)))
+    e = relation_error(run["t"], run["poses"], load_relations(args.relations))
     print(json.dumps({"angle_deg": args.angle, "seed": args.seed, "trans_err_mean_m": e["trans_err_mean_m"],
                       "rot_err_mean_deg": e["rot_err_mean_deg"]}))
 
