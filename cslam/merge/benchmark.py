@@ -671,6 +671,15 @@ def _bin_name(lo: float, hi: float) -> str:
 ORACLE = "oracle"  # pseudo-method of run_benchmark: ours with the truth injected
 
 
+def check_methods(methods: Iterable[str]) -> None:
+    """Raises InputError for a name that is not a merge method or ORACLE."""
+    from cslam.merge.api import METHODS
+
+    for method in methods:
+        if method != ORACLE and method not in METHODS:
+            raise InputError(f"merge benchmark: unknown method {method!r} (known: {', '.join(METHODS + (ORACLE,))})")
+
+
 def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "mexplore"), seed: int = 0, progress: Callable | None = None, bins: Sequence[tuple[float, float]] = OVERLAP_BINS) -> dict:
     """Score merge methods on `pairs`, all in this run.
 
@@ -681,12 +690,10 @@ def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "m
     Returns:
         {"rows": [per pair and method], "summary": {method: figures}}.
     """
-    from cslam.merge.api import METHODS, merge_pair
+    from cslam.merge.api import merge_pair
 
     methods = list(methods)
-    for method in methods:
-        if method != ORACLE and method not in METHODS:
-            raise InputError(f"merge benchmark: unknown method {method!r} (known: {', '.join(METHODS + (ORACLE,))})")
+    check_methods(methods)
     rows = []
     it = progress(pairs) if progress else pairs
     for pair in it:
@@ -892,12 +899,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         seeds = [int(v) for v in args.rbpf_seeds.split(",") if v.strip()]
     except ValueError:
         ap.error(f"--rbpf-seeds: integers separated by commas, got {args.rbpf_seeds!r}")
-    from cslam.merge.api import METHODS
-
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m != ORACLE and m not in METHODS]
-    if unknown or not methods:
-        ap.error(f"--methods: known are {', '.join(METHODS + (ORACLE,))}, got {args.methods!r}")
+    if not methods:
+        ap.error(f"--methods: name at least one, got {args.methods!r}")
+    try:  # before the pairs are made: the RBPF maps take minutes
+        check_methods(methods)
+    except InputError as exc:
+        ap.error(f"--methods: {exc}")
     out = prepare_out(args.out)
     cache = args.rbpf_cache or out / "rbpf_maps"
     result = run_suite(args.pairs, args.seed, methods, growth=not args.no_growth,
