@@ -31,6 +31,27 @@ def room_segments(width_m: float = 8.0, height_m: float = 6.0, boxes: bool = Tru
     return np.asarray(segs, dtype=np.float64)
 
 
+def corridor_segments(length_m: float = 12.0, width_m: float = 1.3) -> np.ndarray:
+    """Wall segments (S, 4) of a closed corridor with 0.3 x 0.15 m pilasters on both sides (like a `loop` arm)."""
+    segs = [(0, 0, length_m, 0), (0, width_m, length_m, width_m), (0, 0, 0, width_m), (length_m, 0, length_m, width_m)]
+    for x, side in ((2.2, 0), (6.8, 0), (4.5, 1), (9.0, 1)):
+        y0 = 0.0 if side == 0 else width_m - 0.15
+        segs += [(x - 0.15, y0, x + 0.15, y0), (x + 0.15, y0, x + 0.15, y0 + 0.15),
+                 (x - 0.15, y0 + 0.15, x + 0.15, y0 + 0.15), (x - 0.15, y0, x - 0.15, y0 + 0.15)]
+    return np.array(segs, dtype=np.float64)
+
+
+def turn_points(points: np.ndarray, angle_rad: float) -> np.ndarray:
+    """(N, 2) points turned by angle_rad about the origin."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return points @ np.array([[c, s], [-s, c]])
+
+
+def turn_segments(segments: np.ndarray, angle_rad: float) -> np.ndarray:
+    """(S, 4) segments turned by angle_rad about the origin."""
+    return np.concatenate([turn_points(segments[:, :2], angle_rad), turn_points(segments[:, 2:], angle_rad)], axis=1)
+
+
 def cast_scan(segments: np.ndarray, laser_pose: np.ndarray, angles_rad: np.ndarray, max_range_m: float) -> np.ndarray:
     """Exact ranges from `laser_pose` along each beam to the nearest segment; inf when none within range."""
     ang = laser_pose[2] + np.asarray(angles_rad)

@@ -102,6 +102,8 @@ class MatcherConfig:
         lsigma: std of the end-point distance in the likelihood (`lsigma`, m).
         ogain: weight smoothing, gain = 1 / (ogain * particles) (`ogain`).
         kernel_size: half size of the search window for the nearest hit (`kernelSize`).
+        free_cell_test: GMapping's test that a window cell counts only if the cell one
+            free step (sqrt 2 cells) back along the beam does not block it.
         lstep: first linear step of the hill climber (`lstep`, m).
         astep: first angular step (`astep`, rad).
         iterations: step halvings (`iterations`).
@@ -134,6 +136,7 @@ class MatcherConfig:
     lsigma: float = 0.075
     ogain: float = 3.0
     kernel_size: int = 1
+    free_cell_test: bool = True
     lstep: float = 0.05
     astep: float = 0.05
     iterations: int = 5
@@ -393,8 +396,12 @@ def load_config(path: str | Path, *, base: SlamConfig | None = None) -> SlamConf
 
 
 def _coerce(where: str, value: Any, default: Any) -> Any:
-    if isinstance(default, bool) or value is None:
+    if value is None:
         raise InputError(f"{where}: unsupported value {value!r}")
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InputError(f"{where}: expected true or false, got {value!r}")
+        return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(f"{where}: expected an integer, got {value!r}")

@@ -9,6 +9,15 @@ the one whose mean hit point is nearest to the end point, at distance d. Then
     score      += exp(-d^2 / sigma)                  (for the hill climber)
     likelihood += -d^2 / lsigma   or, if none found, null_likelihood / lsigma
 
+The free-cell test is optional (`free_cell_test`). Its step back is a whole-cell
+offset, so for a beam that grazes a wall it usually lands on the wall's own next
+cell and rejects the true match; which beams it rejects depends on how they lie
+against the grid's axes, not the wall. That makes the score rugged in heading:
+in a bare corridor the climbs from the true pose scatter by 0.5-0.7 deg with the
+test and by under 0.1 deg without it, and a filter in a corridor turned 1-2 deg
+against the grid drifts toward the grid's axis (EXPERIMENTS.md, "The free-cell
+test and the heading").
+
 The hill climber starts at the motion-model pose, tries +/- lstep in x and y and
 +/- astep in yaw, moves to the best improvement, halves the steps when none
 improves, and stops after `iterations` halvings. A match whose score is below
@@ -78,7 +87,7 @@ def _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel):
+def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_test):
     """Squared distance from (phx, phy) to the nearest usable mean hit near cell (ihx, ihy); 1e30 if none."""
     mask = (1 << shift) - 1
     tile = mask + 1
@@ -108,7 +117,10 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
             sh = x0 - (w << 6)
             width_mask = (np.int64(1) << (2 * kernel + 1)) - 1
             for iy in range(ly - kernel, ly + kernel + 1):
-                use = (bits[k, iy, OCC, w] >> sh) & ~(bits[k, iy + ify, BLK, w] >> (sh + ifx)) & width_mask
+                use = bits[k, iy, OCC, w] >> sh
+                if free_test:
+                    use &= ~(bits[k, iy + ify, BLK, w] >> (sh + ifx))
+                use &= width_mask
                 while use != 0:
                     ix = x0 + trailing_zeros(use)
                     use &= use - 1
@@ -123,9 +135,10 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 h = pool[k, iy, ix, HITS]
                 if v <= 0.0 or h <= FULLNESS * v:
                     continue
-                fv = pool[k, iy + ify, ix + ifx, VISITS]
-                if fv > 0.0 and pool[k, iy + ify, ix + ifx, HITS] >= FULLNESS * fv:
-                    continue
+                if free_test:
+                    fv = pool[k, iy + ify, ix + ifx, VISITS]
+                    if fv > 0.0 and pool[k, iy + ify, ix + ifx, HITS] >= FULLNESS * fv:
+                        continue
                 ih = 1.0 / h
                 mx = bx + ix * res + pool[k, iy, ix, SUMX] * ih
                 my = by + iy * res + pool[k, iy, ix, SUMY] * ih
@@ -154,7 +167,7 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 continue
             fx = cx + ifx
             fy = cy + ify
-            kf = tile_of(table, shift, fx, fy)
+            kf = tile_of(table, shift, fx, fy) if free_test else -1
             if kf >= 0:
                 fv = pool[kf, fy & mask, fx & mask, VISITS]
                 if fv > 0.0 and pool[kf, fy & mask, fx & mask, HITS] >= FULLNESS * fv:
@@ -181,7 +194,7 @@ def _add_exps(total, args, n):
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
-               ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, cut):
+               ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut):
     """(score, log-likelihood, beams used) of a scan at robot pose (px, py, pth).
 
     `ex`, `ey` are the beam end points in the laser frame (computed once per scan),
@@ -226,9 +239,13 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
             # cell further out is outside the grid either way.
             ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
             ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
-            ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
-            ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-            best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel)
+            if free_test:
+                ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
+                ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
+            else:
+                ifx = 0
+                ify = 0
+            best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_test)
             used += 1
             b += step
             if best < 1e29:
@@ -264,7 +281,7 @@ def _log_prior(x, y, th, prior):
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
-           kernel, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full,
+           kernel, free_test, sigma, lsigma, null_l, step, lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full,
            n_ev0, use_cut, prior, use_prior):
     """GMapping's hill climber from (x0, y0, th0), scoring every `step`-th beam.
 
@@ -284,7 +301,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     """
     cx, cy, cth = x0, y0, th0
     cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                                 ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
+                                 ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf)
     # `cur` is the climb's objective: the score plus the prior's pull (0.0 without it).
     cur = cur_s + (_log_prior(cx, cy, cth, prior) if use_prior else 0.0)
     n_ev = n_ev0
@@ -339,7 +356,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                 # A partial score stays below `cur`, and `cur` only grows: never a move.
                 cut = cur - pr - CUT_MARGIN if use_cut else -np.inf
                 sc, lk, used = _score_lik(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
-                                          ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, cut)
+                                          ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut)
                 full = used >= 0
                 n_scored += 1
             if n_ev < ev_lik.shape[0]:
@@ -365,7 +382,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
 
 @njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
 def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
-               kernel, sigma, lsigma, null_l, step, climb_step, full_levels, lstep, astep, iterations, fit,
+               kernel, free_test, sigma, lsigma, null_l, step, climb_step, full_levels, lstep, astep, iterations, fit,
                priors, use_prior, out_pose, out_score, out_lik, out_mean, out_cov, out_nev, out_nscored):
     n = poses.shape[0]
     max_ev = 2 * (6 * MAX_ROUNDS + 1)
@@ -392,14 +409,14 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
             prior_coarse = priors[p].copy()
             prior_coarse[8] *= n_climb / n_full
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
-                                                  lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l,
+                                                  lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l,
                                                   climb_step, lstep, astep, it_coarse, ev_pose, ev_lik, ev_score,
                                                   ev_full, 0, use_cut, prior_coarse, use_prior)
             for j in range(n_ev):
                 ev_lik[j] *= lik_scale
             if full_levels > 0:
                 x, y, th, sc, lk, n_ev, n_sc2 = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x,
-                                                       lo_y, lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l,
+                                                       lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l,
                                                        step, lstep * fine, astep * fine, iterations - it_coarse - 1,
                                                        ev_pose, ev_lik, ev_score, ev_full, n_ev, use_cut,
                                                        priors[p], use_prior)
@@ -407,11 +424,11 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
             else:
                 # The weight and the min_score test use the full scan at the optimum.
                 sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
-                                       ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
+                                       ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf)
                 n_sc += 1
         else:
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
-                                                  lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step,
+                                                  lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step,
                                                   lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full, 0,
                                                   use_cut, priors[p], use_prior)
         out_nscored[p] = n_sc
@@ -470,10 +487,10 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
 
 @njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
 def _lik_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, ex, ey, cosb, sinb,
-             kernel, sigma, lsigma, null_l, step, out_score, out_lik):
+             kernel, free_test, sigma, lsigma, null_l, step, out_score, out_lik):
     for p in prange(poses.shape[0]):
         sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
-                               lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, sigma, lsigma, null_l, step, -np.inf)
+                               lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf)
         out_score[p] = sc
         out_lik[p] = lk
 
@@ -572,7 +589,7 @@ class ScanMatcher:
             priors[:, 9] = c.odom_prior_kernel_std ** 2
         _match_all(grids.pool, grids.bits, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
                    grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
-                   c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, step, climb_step, c.climb_full_levels,
+                   c.kernel_size, c.free_cell_test, c.sigma, c.lsigma, c.null_likelihood, step, climb_step, c.climb_full_levels,
                    c.lstep, c.astep,
                    c.iterations, bool(fit), priors, use_prior, res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals,
                    res.n_scored)
@@ -591,5 +608,5 @@ class ScanMatcher:
         lik = np.empty(n)
         _lik_all(grids.pool, grids.bits, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
                  grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
-                 c.kernel_size, c.sigma, c.lsigma, c.null_likelihood, c.lskip + 1, score, lik)
+                 c.kernel_size, c.free_cell_test, c.sigma, c.lsigma, c.null_likelihood, c.lskip + 1, score, lik)
         return score, lik

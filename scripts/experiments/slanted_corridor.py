@@ -18,45 +18,28 @@ import argparse
 
 import numpy as np
 
-from cslam.bench_rbpf import synthetic_log
-from cslam.config import get_profile
+from cslam.bench_rbpf import corridor_segments, synthetic_log, turn_points, turn_segments
+from cslam.config import get_profile, load_config
 from cslam.rbpf import Rbpf
 from cslam.scan import ScanSpec
 
 
-def corridor(length_m: float = 12.0, width_m: float = 1.3) -> np.ndarray:
-    """Wall segments (S, 4) of a closed corridor with 0.3 x 0.15 m pilasters on both sides."""
-    segs = [(0, 0, length_m, 0), (0, width_m, length_m, width_m), (0, 0, 0, width_m), (length_m, 0, length_m, width_m)]
-    for x, side in ((2.2, 0), (6.8, 0), (4.5, 1), (9.0, 1)):
-        y0 = 0.0 if side == 0 else width_m - 0.15
-        segs += [(x - 0.15, y0, x + 0.15, y0), (x + 0.15, y0, x + 0.15, y0 + 0.15),
-                 (x - 0.15, y0 + 0.15, x + 0.15, y0 + 0.15), (x - 0.15, y0, x - 0.15, y0 + 0.15)]
-    return np.array(segs, dtype=np.float64)
-
-
-def turned(points: np.ndarray, angle_rad: float) -> np.ndarray:
-    """(N, 2) points turned by angle_rad about the origin."""
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return points @ np.array([[c, s], [-s, c]])
-
-
-def run(angle_deg: float, seed: int, particles: int = 30) -> dict[str, float]:
-    """One drive; errors of the best particle in the corridor's frame."""
+def run(angle_deg: float, seed: int, particles: int = 30, config=None) -> dict[str, float]:
+    """One drive; errors of the best particle in the corridor's frame (config: a SlamConfig, default turtlebot3)."""
     a = np.deg2rad(angle_deg)
-    segs = corridor()
-    segs = np.concatenate([turned(segs[:, :2], a), turned(segs[:, 2:], a)], axis=1)
-    route = turned(np.array([[0.7, 0.65], [11.3, 0.65]]), a)
+    segs = turn_segments(corridor_segments(), a)
+    route = turn_points(np.array([[0.7, 0.65], [11.3, 0.65]]), a)
     spec = ScanSpec.lds01()
     t, true, odom, ranges = synthetic_log(spec, segs, route, np.random.default_rng(seed), step_m=0.05,
                                           range_std_m=0.01, odom_scale_err=0.03)
-    f = Rbpf(spec, get_profile("turtlebot3").with_particles(particles), np.random.default_rng(seed),
+    f = Rbpf(spec, (config or get_profile("turtlebot3")).with_particles(particles), np.random.default_rng(seed),
              initial_pose=odom[0])
     est = []
     for k in range(len(t)):
         f.update(odom[k], ranges[k], t[k])
         est.append(f.poses[f.best_particle].copy())
     est = np.array(est)
-    d = turned(est[:, :2], -a) - turned(true[:, :2], -a)
+    d = turn_points(est[:, :2], -a) - turn_points(true[:, :2], -a)
     dyaw = (est[:, 2] - true[:, 2] + np.pi) % (2 * np.pi) - np.pi
     return {"yaw_err_mean_deg": float(np.rad2deg(dyaw.mean())), "across_rmse_m": float(np.sqrt((d[:, 1] ** 2).mean())),
             "along_rmse_m": float(np.sqrt((d[:, 0] ** 2).mean()))}
@@ -67,9 +50,11 @@ def main() -> None:
     ap.add_argument("--angles", default="0,1,-1,2", help="corridor angles to the grid, deg, comma-separated")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--particles", type=int, default=30)
+    ap.add_argument("--config", default=None, help="SLAM config YAML (e.g. `profile: turtlebot3` plus overrides)")
     args = ap.parse_args()
+    config = load_config(args.config) if args.config else None
     for ang in (float(v) for v in args.angles.split(",")):
-        rows = [run(ang, s, args.particles) for s in range(args.seeds)]
+        rows = [run(ang, s, args.particles, config) for s in range(args.seeds)]
         mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
         print(f"angle {ang:+.2f} deg: heading error {mean['yaw_err_mean_deg']:+.2f} deg, across {mean['across_rmse_m']:.3f} m,"
               f" along {mean['along_rmse_m']:.3f} m RMSE (seeds 0-{args.seeds - 1}: "

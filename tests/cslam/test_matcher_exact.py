@@ -118,7 +118,7 @@ def test_early_stop_only_when_the_score_cannot_reach_the_cut():
     stopped = 0
     for pose in TRUE + rng.normal(0, [0.1, 0.1, 0.05], (40, 3)):
         args = (g.pool, g.bits, g.tables[0], g.shift, float(g.origin[0]), float(g.origin[1]), g.res, *pose,
-                0.0, 0.0, 0.0, ex, ey, cb, sb, cfg.kernel_size, cfg.sigma, cfg.lsigma, cfg.null_likelihood, 1)
+                0.0, 0.0, 0.0, ex, ey, cb, sb, cfg.kernel_size, cfg.free_cell_test, cfg.sigma, cfg.lsigma, cfg.null_likelihood, 1)
         score, lik, used = _score_lik(*args, -np.inf)
         assert used == ex.size and 0.0 <= score <= ex.size
         for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):

@@ -189,14 +189,16 @@ def test_profiles_carry_the_shipped_values():
 
 def test_yaml_overrides_and_rejects(tmp_path):
     p = tmp_path / "c.yaml"
-    p.write_text("profile: turtlebot3\nfilter: {particles: 7}\nmatcher: {lskip: 1}\n")
+    p.write_text("profile: turtlebot3\nfilter: {particles: 7}\nmatcher: {lskip: 1, free_cell_test: false}\n")
     cfg = load_config(p)
     assert cfg.filter.particles == 7 and cfg.matcher.lskip == 1 and cfg.matcher.max_urange_m == 3.0
+    assert cfg.matcher.free_cell_test is False
     for text, field in [
         ("filter: {particles: 0}", "filter.particles"),
         ("grid: {resolution_m: -0.05}", "grid.resolution_m"),
         ("filter: {particle: 3}", "filter.particle"),
         ("motion: {srr: fast}", "motion.srr"),
+        ("matcher: {free_cell_test: 0}", "matcher.free_cell_test"),
         ("mapper: {}", "mapper"),
     ]:
         p.write_text(text)
