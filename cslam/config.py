@@ -6,12 +6,18 @@ the field comments) so a GMapping configuration translates one to one.
 Two profiles ship:
 - `sick`: GMapping's defaults for SICK-type lasers in CARMEN logs (30 particles,
   linearUpdate 1.0, angularUpdate 0.5), one configuration for every such log,
-  plus the recovery search (`cslam.recovery`, not in GMapping).
+  plus the recovery search (`cslam.recovery`, not in GMapping), and without
+  GMapping's free-cell test (`matcher.free_cell_test` false): its whole-cell step
+  back makes the score depend on how the walls lie on the grid; without it aces
+  (20 seeds) goes from 0.059 to 0.054 m and fr079 (10 seeds) from 0.054 to
+  0.049 m (BENCHMARKS.md).
 - `turtlebot3`: the TurtleBot3 gmapping configuration (100 particles, 0.05 m,
   maxUrange 3.0, linearUpdate 1.0, angularUpdate 0.2, minimumScore 50), plus
   the odometry prior in the climb (`matcher.odom_prior_weight` 4, not in
   GMapping): with 3 m of usable range a corridor leaves the match flat along
   its axis and GMapping's climb drifts there (EXPERIMENTS.md, loop closure).
+  It keeps the free-cell test: without it the simulated `loop` fails (ATE
+  0.049 -> 0.248 m; EXPERIMENTS.md, "The free-cell test and the heading").
 
 Both cap the particle count in GMapping's weight gain 1 / (ogain * N) at 30
 (`filter.gain_particle_cap`, not in GMapping): from 30 particles up the weights
@@ -309,7 +315,9 @@ PROFILES: dict[str, SlamConfig] = {
     "sick": SlamConfig(
         grid=GridConfig(initial_size_m=40.0),
         motion=MotionConfig(),
-        matcher=MatcherConfig(max_urange_m=80.0),
+        # No free-cell test: measured on aces and fr079 (seeds, and aces at turned start
+        # headings) in BENCHMARKS.md; GMapping's test is `free_cell_test: true`.
+        matcher=MatcherConfig(max_urange_m=80.0, free_cell_test=False),
         filter=FilterConfig(particles=30, linear_update=1.0, angular_update=0.5, gain_particle_cap=30),
         # Not in GMapping: a wide search when the best match is poor (fr079's fast
         # turns); aces' scans all clear 0.55, and a search is taken only on a clear gain.

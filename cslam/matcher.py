@@ -87,8 +87,12 @@ def _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_test):
-    """Squared distance from (phx, phy) to the nearest usable mean hit near cell (ihx, ihy); 1e30 if none."""
+def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask):
+    """Squared distance from (phx, phy) to the nearest usable mean hit near cell (ihx, ihy); 1e30 if none.
+
+    `free_mask`: -1 applies the free-cell test, 0 skips it (a mask, not a branch, in the
+    fast path: the default's instruction stream stays as it was).
+    """
     mask = (1 << shift) - 1
     tile = mask + 1
     best = 1e30
@@ -117,10 +121,7 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
             sh = x0 - (w << 6)
             width_mask = (np.int64(1) << (2 * kernel + 1)) - 1
             for iy in range(ly - kernel, ly + kernel + 1):
-                use = bits[k, iy, OCC, w] >> sh
-                if free_test:
-                    use &= ~(bits[k, iy + ify, BLK, w] >> (sh + ifx))
-                use &= width_mask
+                use = (bits[k, iy, OCC, w] >> sh) & ~((bits[k, iy + ify, BLK, w] >> (sh + ifx)) & free_mask) & width_mask
                 while use != 0:
                     ix = x0 + trailing_zeros(use)
                     use &= use - 1
@@ -135,7 +136,7 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 h = pool[k, iy, ix, HITS]
                 if v <= 0.0 or h <= FULLNESS * v:
                     continue
-                if free_test:
+                if free_mask != 0:
                     fv = pool[k, iy + ify, ix + ifx, VISITS]
                     if fv > 0.0 and pool[k, iy + ify, ix + ifx, HITS] >= FULLNESS * fv:
                         continue
@@ -167,7 +168,7 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 continue
             fx = cx + ifx
             fy = cy + ify
-            kf = tile_of(table, shift, fx, fy) if free_test else -1
+            kf = tile_of(table, shift, fx, fy) if free_mask != 0 else -1
             if kf >= 0:
                 fv = pool[kf, fy & mask, fx & mask, VISITS]
                 if fv > 0.0 and pool[kf, fy & mask, fx & mask, HITS] >= FULLNESS * fv:
@@ -208,7 +209,9 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
     lth = pth + lo_th
     cl, sl = np.cos(lth), np.sin(lth)
     inv = 1.0 / res
-    free_step = 1.4142135623730951  # GMapping's free-cell ratio, in cells
+    # GMapping's free-cell ratio, in cells; with a zero step the offsets come out 0 exactly.
+    free_step = 1.4142135623730951 if free_test else 0.0
+    free_mask = np.int64(-1) if free_test else np.int64(0)
     no_hit = null_l / lsigma
     inv_sigma = 1.0 / sigma
     inv_lsigma = 1.0 / lsigma
@@ -239,13 +242,9 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
             # cell further out is outside the grid either way.
             ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
             ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
-            if free_test:
-                ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
-                ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-            else:
-                ifx = 0
-                ify = 0
-            best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_test)
+            ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
+            ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
+            best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask)
             used += 1
             b += step
             if best < 1e29:

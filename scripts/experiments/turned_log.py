@@ -14,7 +14,7 @@ import json
 
 import numpy as np
 
-from cslam.config import get_profile
+from cslam.config import get_profile, load_config
 from cslam.io.logs import read_log
 from cslam.relations import load_relations, relation_error
 from cslam.slam_log import run_filter
@@ -27,10 +27,11 @@ def main() -> None:
     ap.add_argument("--angle", type=float, default=0.0, help="start heading, deg (0: as slam-log)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--particles", type=int, default=30)
-    ap.add_argument("--profile", default="sick")
+    ap.add_argument("--profile", default="sick", help="profile name or SLAM config YAML")
     args = ap.parse_args()
+    base = load_config(args.profile) if args.profile.endswith((".yaml", ".yml")) else get_profile(args.profile)
     log = read_log(args.log)
-    run = run_filter(log.readings, log.spec, get_profile(args.profile).with_particles(args.particles), seed=args.seed,
+    run = run_filter(log.readings, log.spec, base.with_particles(args.particles), seed=args.seed,
                      progress=False, initial_pose=(0.0, 0.0, np.deg2rad(args.angle)))
     e = relation_error(run["t"], run["poses"], load_relations(args.relations))
     print(json.dumps({"angle_deg": args.angle, "seed": args.seed, "trans_err_mean_m": e["trans_err_mean_m"],

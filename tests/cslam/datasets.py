@@ -11,13 +11,14 @@ import pytest
 DATASETS = Path(os.environ.get("CSLAM_DATASETS", Path(__file__).resolve().parents[3] / "shared" / "datasets"))
 
 
-def whole_log_relation_error(name: str, profile: str = "sick", seed: int = 0) -> tuple[dict, dict]:
+def whole_log_relation_error(name: str, profile: str = "sick", seed: int = 0, config=None) -> tuple[dict, dict]:
     """Run the filter over a whole log of DATASETS and score it against its relations.
 
     Args:
         name: the log's folder and stem (e.g. "aces").
         profile: SLAM profile.
         seed: the filter's seed.
+        config: a SlamConfig to run instead of the profile.
     Returns:
         (relation error dict, `run_filter`'s result); skips the test when the log is absent.
     """
@@ -30,5 +31,5 @@ def whole_log_relation_error(name: str, profile: str = "sick", seed: int = 0) ->
     if not clf.exists():
         pytest.skip(f"{clf} not present")
     log = read_log(clf)
-    run = run_filter(log.readings, log.spec, get_profile(profile), seed=seed, progress=False)
+    run = run_filter(log.readings, log.spec, config or get_profile(profile), seed=seed, progress=False)
     return relation_error(run["t"], run["poses"], load_relations(clf.with_suffix(".relations"))), run

@@ -165,11 +165,17 @@ def test_whole_aces_relation_error_target():
 
 @pytest.mark.slow
 def test_whole_aces_seed_4_corridor_slide_is_taken_back():
-    # Seed 4's filter slides ~1.5 m along the first loop's corridor: 0.078 m without the
-    # recovery's slide grid, 0.050 m with it (BENCHMARKS.md, ten seeds).
+    # With GMapping's free-cell test, seed 4's filter slides ~1.5 m along the first
+    # loop's corridor: 0.078 m without the recovery's slide grid, 0.050 m with it
+    # (BENCHMARKS.md, ten seeds). The shipped sick profile (no free-cell test) does
+    # not slide there (0.051 m, nothing taken), so the test keeps the test on.
+    from dataclasses import replace
+
     from cslam.slam_log import recovery_counts
 
-    err, run = whole_log_relation_error("aces", seed=4)
+    sick = get_profile("sick")
+    cfg = replace(sick, matcher=replace(sick.matcher, free_cell_test=True))
+    err, run = whole_log_relation_error("aces", seed=4, config=cfg)
     assert recovery_counts(run["rbpf"])["recovery_taken"] >= 1
     assert err["trans_err_mean_m"] <= 0.06, err
 

@@ -191,12 +191,14 @@ def _turn_log(error_deg=40.0):
     return spec, t, true, np.array(bad), ranges
 
 
-def _run(spec, t, true, odom, ranges, recovery, seed=0):
+def _run(spec, t, true, odom, ranges, recovery, seed=0, free_cell_test=True):
     cfg = get_profile("sick").with_particles(10)
     # A short-reach climber (first yaw step 0.6 deg, not 2.9) stands in for long
     # ranges, where a yaw error moves the end points out of the climber's basin;
     # in this small room the shipped climber reaches ~24 deg by itself.
-    cfg = replace(cfg, recovery=recovery).validate()
+    # GMapping's free-cell test on: the sick profile's climb without it recovers
+    # from these turn errors by itself (test below), so the search would not run.
+    cfg = replace(cfg, recovery=recovery, matcher=replace(cfg.matcher, free_cell_test=free_cell_test)).validate()
     f = Rbpf(spec, cfg, seed, initial_pose=true[0])
     for k in range(len(t)):
         f.update(odom[k], ranges[k], t[k])
@@ -223,6 +225,19 @@ def test_filter_recovers_from_an_odometry_turn_error(error_deg):
     xy_off, th_off = err(off)
     assert xy_on < 0.08 and th_on < 4.0, (xy_on, th_on)
     assert xy_off > 1.0 and th_off > 15.0, (xy_off, th_off)
+
+
+@pytest.mark.parametrize("error_deg", [40.0, 45.0])
+def test_shipped_sick_climb_recovers_from_the_turn_error_without_the_search(error_deg):
+    # Without the free-cell test the score is smooth enough in yaw for the climb to
+    # come back from the missed turn: measured 0.050 m / 0.2 deg (40) and 0.019 m /
+    # 1.9 deg (45) at the end of the lap, no search triggered.
+    spec, t, true, odom, ranges = _turn_log(error_deg)
+    assert not get_profile("sick").matcher.free_cell_test
+    f = _run(spec, t, true, odom, ranges, RecoveryConfig(), free_cell_test=False)
+    xy = np.hypot(*(f.pose()[:2] - true[-1, :2]))
+    th = np.rad2deg(abs(wrap(f.pose()[2] - true[-1, 2])))
+    assert xy < 0.08 and th < 4.0, (xy, th)
 
 
 def test_scans_that_do_not_trigger_are_bit_identical():
@@ -255,6 +270,7 @@ def test_sick_profile_has_it_on_and_config_is_validated():
 @pytest.mark.slow
 def test_whole_fr079_relation_error_target():
     err, run = whole_log_relation_error("fr079")
-    # Measured: 0.0594 m with 2 searches taken (readings 818 and 4655); 0.347 m without.
+    # Measured: 0.049 m with 2 searches taken (readings 818 and 4655; 0.059 m with
+    # GMapping's free-cell test); 0.347 m without the search (with the test).
     assert recovery_counts(run["rbpf"])["recovery_taken"] >= 1
     assert err["trans_err_mean_m"] <= 0.06, err
