@@ -7,7 +7,8 @@ turtlebot3 profile, 30 particles. Prints, per angle, the mean over seeds of the 
 particle's heading error and its error across and along the corridor. With the walls
 along a grid axis (0 deg) the heading holds; turned by 1-2 deg the filter's heading
 drifts back towards the grid's axis (EXPERIMENTS.md, "Start poses off the world's
-lattice").
+lattice"): GMapping's free-cell test does it ("The free-cell test and the heading";
+`--config` a YAML with `matcher: {free_cell_test: false}` to see it gone).
 
     NUMBA_NUM_THREADS=1 python scripts/experiments/slanted_corridor.py --angles 0,1,-1,2 --seeds 3
 """
