@@ -121,7 +121,8 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
             sh = x0 - (w << 6)
             width_mask = (np.int64(1) << (2 * kernel + 1)) - 1
             for iy in range(ly - kernel, ly + kernel + 1):
-                use = (bits[k, iy, OCC, w] >> sh) & ~((bits[k, iy + ify, BLK, w] >> (sh + ifx)) & free_mask) & width_mask
+                blk = (bits[k, iy + ify, BLK, w] >> (sh + ifx)) & free_mask
+                use = (bits[k, iy, OCC, w] >> sh) & ~blk & width_mask
                 while use != 0:
                     ix = x0 + trailing_zeros(use)
                     use &= use - 1
@@ -415,10 +416,10 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
                 ev_lik[j] *= lik_scale
             if full_levels > 0:
                 x, y, th, sc, lk, n_ev, n_sc2 = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x,
-                                                       lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l,
-                                                       step, lstep * fine, astep * fine, iterations - it_coarse - 1,
-                                                       ev_pose, ev_lik, ev_score, ev_full, n_ev, use_cut,
-                                                       priors[p], use_prior)
+                                                       lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma,
+                                                       lsigma, null_l, step, lstep * fine, astep * fine,
+                                                       iterations - it_coarse - 1, ev_pose, ev_lik, ev_score, ev_full,
+                                                       n_ev, use_cut, priors[p], use_prior)
                 n_sc += n_sc2
             else:
                 # The weight and the min_score test use the full scan at the optimum.
@@ -427,9 +428,9 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
                 n_sc += 1
         else:
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
-                                                  lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step,
-                                                  lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full, 0,
-                                                  use_cut, priors[p], use_prior)
+                                                  lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l,
+                                                  step, lstep, astep, iterations, ev_pose, ev_lik, ev_score, ev_full,
+                                                  0, use_cut, priors[p], use_prior)
         out_nscored[p] = n_sc
         out_pose[p, 0] = x
         out_pose[p, 1] = y
@@ -489,7 +490,8 @@ def _lik_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, e
              kernel, free_test, sigma, lsigma, null_l, step, out_score, out_lik):
     for p in prange(poses.shape[0]):
         sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
-                               lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf)
+                               lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step,
+                               -np.inf)
         out_score[p] = sc
         out_lik[p] = lk
 
@@ -588,10 +590,9 @@ class ScanMatcher:
             priors[:, 9] = c.odom_prior_kernel_std ** 2
         _match_all(grids.pool, grids.bits, grids.tables, grids.shift, float(grids.origin[0]), float(grids.origin[1]),
                    grids.res, np.ascontiguousarray(poses, dtype=np.float64), *map(float, laser_offset), ex, ey, cb, sb,
-                   c.kernel_size, c.free_cell_test, c.sigma, c.lsigma, c.null_likelihood, step, climb_step, c.climb_full_levels,
-                   c.lstep, c.astep,
-                   c.iterations, bool(fit), priors, use_prior, res.poses, res.score, res.log_lik, res.mean, res.cov, res.n_evals,
-                   res.n_scored)
+                   c.kernel_size, c.free_cell_test, c.sigma, c.lsigma, c.null_likelihood, step, climb_step,
+                   c.climb_full_levels, c.lstep, c.astep, c.iterations, bool(fit), priors, use_prior, res.poses,
+                   res.score, res.log_lik, res.mean, res.cov, res.n_evals, res.n_scored)
         res.poses[:, 2] = (res.poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
         res.mean[:, 2] = (res.mean[:, 2] + np.pi) % (2 * np.pi) - np.pi
         return res
