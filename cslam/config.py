@@ -109,7 +109,8 @@ class MatcherConfig:
         ogain: weight smoothing, gain = 1 / (ogain * particles) (`ogain`).
         kernel_size: half size of the search window for the nearest hit (`kernelSize`).
         free_cell_test: GMapping's test that a window cell counts only if the cell one
-            free step (sqrt 2 cells) back along the beam does not block it.
+            free step (sqrt 2 cells) back along the beam does not block it (off in
+            the `sick` profile, on in `turtlebot3`; see the module docstring).
         lstep: first linear step of the hill climber (`lstep`, m).
         astep: first angular step (`astep`, rad).
         iterations: step halvings (`iterations`).

@@ -270,7 +270,7 @@ def test_sick_profile_has_it_on_and_config_is_validated():
 @pytest.mark.slow
 def test_whole_fr079_relation_error_target():
     err, run = whole_log_relation_error("fr079")
-    # Measured: 0.049 m with 2 searches taken (readings 818 and 4655; 0.059 m with
-    # GMapping's free-cell test); 0.347 m without the search (with the test).
+    # Measured: 0.049 m with 2 searches taken (with GMapping's free-cell test 0.059 m,
+    # its 2 searches at readings 818 and 4655, and 0.347 m without the search).
     assert recovery_counts(run["rbpf"])["recovery_taken"] >= 1
     assert err["trans_err_mean_m"] <= 0.06, err
