@@ -350,6 +350,17 @@ def get_profile(name: str) -> SlamConfig:
     return PROFILES[name]
 
 
+def profile_or_file(name_or_path: str) -> SlamConfig:
+    """A shipped profile by name, or a config YAML (a name ending in .yaml / .yml).
+
+    Raises:
+        InputError: an unknown profile, or a bad config file.
+    """
+    if name_or_path.endswith((".yaml", ".yml")):
+        return load_config(name_or_path)
+    return get_profile(name_or_path)
+
+
 def config_from_dict(data: dict[str, Any], *, base: SlamConfig | None = None, source: str = "config") -> SlamConfig:
     """Build a SlamConfig from nested dicts (as YAML gives them).
 

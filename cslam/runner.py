@@ -145,13 +145,9 @@ def _link_config(link: dict | None):
 
 
 def slam_config_for(cfg: RunConfig):
-    from cslam.config import get_profile, load_config
+    from cslam.config import profile_or_file
 
-    if cfg.slam_profile.endswith((".yaml", ".yml")):
-        base = load_config(cfg.slam_profile)
-    else:
-        base = get_profile(cfg.slam_profile)
-    return base.with_particles(cfg.particles)
+    return profile_or_file(cfg.slam_profile).with_particles(cfg.particles)
 
 
 def scan_spec_for(env) -> "object":

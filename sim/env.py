@@ -52,6 +52,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sim.errors import SimInputError
+from sim.odometry import wrap_angle
 from sim.trail import Trail
 
 #: Odometry errors of the default robot: about 9 degrees of heading std after a
@@ -342,7 +343,7 @@ class CslamParallelEnv(ParallelEnv):
         j_rad = np.deg2rad(float(self.cfg["spawn_jitter_deg"]))
         pose = np.asarray(spawn, dtype=np.float64) + rng.uniform(-1.0, 1.0, 3) * np.array([j_m, j_m, j_rad])
         if j_rad > 0.0:
-            pose[2] = (pose[2] + np.pi) % (2.0 * np.pi) - np.pi
+            pose[2] = wrap_angle(pose[2])
         return pose
 
     def _slip_filter(self, agent: str):

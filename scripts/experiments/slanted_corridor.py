@@ -21,6 +21,7 @@ import numpy as np
 
 from cslam.bench_rbpf import corridor_segments, synthetic_log, turn_points, turn_segments
 from cslam.config import get_profile, load_config
+from cslam.motion import wrap
 from cslam.rbpf import Rbpf
 from cslam.scan import ScanSpec
 
@@ -41,7 +42,7 @@ def run(angle_deg: float, seed: int, particles: int = 30, config=None) -> dict[s
         est.append(f.poses[f.best_particle].copy())
     est = np.array(est)
     d = turn_points(est[:, :2], -a) - turn_points(true[:, :2], -a)
-    dyaw = (est[:, 2] - true[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    dyaw = wrap(est[:, 2] - true[:, 2])
     return {"yaw_err_mean_deg": float(np.rad2deg(dyaw.mean())), "across_rmse_m": float(np.sqrt((d[:, 1] ** 2).mean())),
             "along_rmse_m": float(np.sqrt((d[:, 0] ** 2).mean()))}
 

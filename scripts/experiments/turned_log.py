@@ -14,7 +14,7 @@ import json
 
 import numpy as np
 
-from cslam.config import get_profile, load_config
+from cslam.config import profile_or_file
 from cslam.io.logs import read_log
 from cslam.relations import load_relations, relation_error
 from cslam.slam_log import run_filter
@@ -29,9 +29,8 @@ def main() -> None:
     ap.add_argument("--particles", type=int, default=30)
     ap.add_argument("--profile", default="sick", help="profile name or SLAM config YAML")
     args = ap.parse_args()
-    base = load_config(args.profile) if args.profile.endswith((".yaml", ".yml")) else get_profile(args.profile)
     log = read_log(args.log)
-    run = run_filter(log.readings, log.spec, base.with_particles(args.particles), seed=args.seed,
+    run = run_filter(log.readings, log.spec, profile_or_file(args.profile).with_particles(args.particles), seed=args.seed,
                      progress=False, initial_pose=(0.0, 0.0, np.deg2rad(args.angle)))
     e = relation_error(run["t"], run["poses"], load_relations(args.relations))
     print(json.dumps({"angle_deg": args.angle, "seed": args.seed, "trans_err_mean_m": e["trans_err_mean_m"],

@@ -19,6 +19,7 @@ from cslam.bench_rbpf import corridor_segments, synthetic_log, turn_points, turn
 from cslam.config import get_profile
 from cslam.grid import TiledGrids, returns_of
 from cslam.matcher import ScanMatcher
+from cslam.motion import wrap
 from cslam.scan import ScanSpec
 
 
@@ -39,7 +40,7 @@ def _heading_errors_deg(angle_deg: float, free_cell_test: bool) -> np.ndarray:
         r, cb, sb = returns_of(spec, ranges[k])
         if k >= 15:  # a few scans of map first
             got = matcher.match(grids, true[k][None], r, cb, sb).poses[0, 2]
-            errs.append(np.rad2deg((got - true[k, 2] + np.pi) % (2 * np.pi) - np.pi))
+            errs.append(np.rad2deg(wrap(got - true[k, 2])))
         grids.integrate(true[k][None], r, cb, sb, mc.max_urange_m)
     return np.array(errs)
 

@@ -643,7 +643,7 @@ def test_spawn_jitter_places_robots_off_the_spawn_within_bounds_and_repeats(make
         poses.append(np.array([infos[a]["pose"] for a in env.agents]))
     np.testing.assert_array_equal(poses[0], poses[1])  # same seed, same placement
     d = poses[0] - spawns
-    d[:, 2] = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    d[:, 2] = _wrap(d[:, 2])
     assert np.all(np.abs(d[:, :2]) <= 0.025 + 1e-6) and np.all(np.abs(d[:, 2]) <= np.deg2rad(1.0) + 1e-6)
     assert np.all(np.abs(d[:, :2]).max(axis=1) > 1e-4)  # moved off the lattice
     env = make(num_robots=2, kinematic=True, noise=False, spawn_jitter_m=0.025, spawn_jitter_deg=1.0)
