@@ -42,7 +42,8 @@ def feature_image(grid: OccupancyMap, sigma_cells: float = 1.0) -> np.ndarray:
     return np.clip(occ * 255.0, 0, 255).astype(np.uint8)
 
 
-def coarse_layers(occ: np.ndarray, free: np.ndarray, factor: int, sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def coarse_layers(occ: np.ndarray, free: np.ndarray, factor: int, sigma: float = 1.0, *,
+                  free_in_wall_blocks: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Area-downsampled (occupied, free) float32 layers; occupied smoothed so that
     walls a cell apart still correlate.
 
@@ -50,6 +51,11 @@ def coarse_layers(occ: np.ndarray, free: np.ndarray, factor: int, sigma: float =
         occ, free: bool masks at full resolution.
         factor: integer downsampling factor (1 keeps the resolution).
         sigma: Gaussian sigma in coarse cells applied to the occupied layer.
+        free_in_wall_blocks: False counts no free space in a block that holds a
+            wall. A wall one cell thick leaves (factor - 1) / factor of its own
+            block free, so on large factors a block with a wall is mostly "free"
+            and two maps' walls meeting there cost the correlation nearly what
+            they earn.
     """
     if factor > 1:
         ny, nx = occ.shape
@@ -66,6 +72,8 @@ def coarse_layers(occ: np.ndarray, free: np.ndarray, factor: int, sigma: float =
                 fs += free[dy::factor, dx::factor]
         o = ob.astype(np.float32)
         f = fs / np.float32(factor * factor)
+        if not free_in_wall_blocks:
+            f[ob] = 0.0
     else:
         o = occ.astype(np.float32)
         f = free.astype(np.float32)

@@ -46,6 +46,19 @@ class SearchConfig:
             pairs), too far for the correlation and ICP; at 2 cells 0.24 deg
             (99.6 %). 1.5 cells: 95 %, 3 cells: 99.6 % but 87 % instead of
             97 % on the worlds' pairs.
+        large_factor: from this coarse factor on (maps over about 400 cells,
+            20 m at 5 cm) the search runs in its large-map mode: no free space
+            counted in blocks holding a wall (`render.coarse_layers`), and the
+            best spectrum peaks are tried at extra rotations (below). On the
+            benchmark's maps (factor 1-2) the free-space change alone added 2
+            false merges (the `loop` ring's alias) to the RBPF set, so smaller
+            maps keep the search as it was (BENCHMARKS.md, "Large maps").
+        rotation_error_deg: in large-map mode, the spectrum peak's error the
+            search covers (`_with_rotation_offsets`). The halves of the real
+            fr079 log, each bent its own way by its SLAM, put the peak 1.3 deg
+            off.
+        rotation_offset_peaks: how many of the best spectrum peaks get the
+            extra rotations.
     """
 
     coarse_cells: int = 160
@@ -55,6 +68,9 @@ class SearchConfig:
     max_hypotheses: int = 12
     alpha: float = 0.5
     rotation_sigma_cells: float = 2.0
+    large_factor: int = 3
+    rotation_error_deg: float = 1.5
+    rotation_offset_peaks: int = 2
 
 
 def orientation_histogram(occ: np.ndarray, bin_deg: float, sigma_cells: float = 1.0) -> np.ndarray:
@@ -126,6 +142,31 @@ def rotation_candidates(occ_a: np.ndarray, occ_b: np.ndarray, cfg: SearchConfig)
     return out
 
 
+def _with_rotation_offsets(yaws: list[float], occ_b: np.ndarray, res_m: float, factor: int,
+                           error_deg: float, peaks: int = 2) -> list[float]:
+    """The first `peaks` (theta, theta + 180 deg) pairs of `yaws` again at theta + k * step, |k * step| <= error_deg.
+
+    The step turns B's far walls (95th percentile of their distances from B's
+    wall centroid) by one coarse block, about what the blurred correlation
+    tolerates. Pairs stay adjacent, as the flipped-canvas shortcut of
+    `search_hypotheses` expects.
+    """
+    iy, ix = np.nonzero(occ_b)
+    if len(ix) < 2:
+        return yaws
+    pts = np.stack([ix, iy], axis=1).astype(np.float64)
+    reach_m = res_m * float(np.percentile(np.linalg.norm(pts - pts.mean(axis=0), axis=1), 95))
+    block_m = factor * res_m
+    step = block_m / max(reach_m, block_m)
+    n = int(np.floor(np.deg2rad(error_deg) / step))
+    out: list[float] = []
+    for i in range(0, len(yaws) - 1, 2):
+        ks = range(-n, n + 1) if i < 2 * peaks else (0,)
+        for k in ks:
+            out += [yaws[i] + k * step, yaws[i + 1] + k * step]
+    return out
+
+
 @numba.njit(cache=True)
 def _products(sa1, sa2, sob, sfb, alpha, phase):  # pragma: no cover - compiled
     """The correlation spectra of B's canvas and of the canvas flipped about its
@@ -183,8 +224,12 @@ def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchCon
         return []
     yaws = rotation_candidates(occ_a, occ_b, cfg)
     factor = max(1, int(round(max(grid_a.shape + grid_b.shape) / cfg.coarse_cells)))
-    oa, fa = render.coarse_layers(occ_a, free_a, factor)
-    ob, fb = render.coarse_layers(occ_b, free_b, factor)
+    large = factor >= cfg.large_factor
+    if large:
+        yaws = _with_rotation_offsets(yaws, occ_b, grid_a.resolution_m, factor, cfg.rotation_error_deg,
+                                      cfg.rotation_offset_peaks)
+    oa, fa = render.coarse_layers(occ_a, free_a, factor, free_in_wall_blocks=not large)
+    ob, fb = render.coarse_layers(occ_b, free_b, factor, free_in_wall_blocks=not large)
     hb, wb = ob.shape
     size = int(np.ceil(np.hypot(hb, wb))) + 2
     ha_, wa_ = oa.shape
