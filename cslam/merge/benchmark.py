@@ -795,6 +795,14 @@ def summarize(rows: list[dict], methods: Sequence[str], bins: Sequence[tuple[flo
     return out
 
 
+def large_pairs(n_pairs: int = 40, seed: int = 0, radius_m: float = 12.0) -> list[MapPair]:
+    """Synthetic pairs of large maps: views within a `radius_m` disk of a plan
+    (2 radius + 16) x (2 radius + 12) m, about 550 cells a side at 12 m, where the
+    search's large-map mode (`search.SearchConfig.large_factor`) takes over."""
+    size = 2 * radius_m + 10.0
+    return generate_pairs(n_pairs, seed, radius_m=radius_m, plan_size_m=(size + 6, size + 2))
+
+
 def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence[float] = (3.0, 5.0, 8.0, 12.0), pairs_per_size: int = 5, seed: int = 0) -> list[dict]:
     """Median time per pair against map size (cells per map side), per method."""
     from cslam.merge.api import merge_pair
@@ -815,6 +823,7 @@ def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence
     return out
 
 
+SETS = ("worlds", "rbpf", "twins", "large")  # the optional sets of `run_suite`, by result key
 RBPF_BINS = ((0.0, 0.0), (0.0, 0.1), (0.1, 0.3), (0.3, 0.5), (0.5, 0.8), (0.8, 1.0))
 
 
@@ -831,6 +840,7 @@ def run_suite(
     rbpf_seeds: Sequence[int] = (0, 1),
     rbpf_cache_dir="out/merge_bench/rbpf_maps",
     twins: int = 0,
+    large: int = 0,
 ) -> dict:
     """Generate the pair sets, score every method on each in this run, and
     (optionally) time growth with map size. What `cslam bench` can call.
@@ -842,6 +852,8 @@ def run_suite(
             maps cached as map_server files under `rbpf_cache_dir`.
         twins: also this many pairs of look-alike places (`twin_pairs`,
             result["twins"]); 0 skips them.
+        large: also this many synthetic pairs of large maps (`large_pairs`,
+            result["large"]); 0 skips them.
     """
     progress = None
     if show_progress:
@@ -861,6 +873,8 @@ def run_suite(
         extra.append(("rbpf", lambda: rbpf_pairs(rbpf_worlds, rbpf_seeds, cache_dir=rbpf_cache_dir, seed=seed), RBPF_BINS))
     if twins > 0:
         extra.append(("twins", lambda: twin_pairs(twins, seed), OVERLAP_BINS))
+    if large > 0:
+        extra.append(("large", lambda: large_pairs(large, seed), OVERLAP_BINS))
     for name, make, bins in extra:
         t0 = time.perf_counter()
         set_pairs = make()
@@ -891,6 +905,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--world-pairs", type=int, default=0, help="also this many pairs from the shipped worlds' rasters")
     ap.add_argument("--rbpf", action="store_true", help="also pairs of RBPF maps from short simulated runs (cached)")
     ap.add_argument("--twin-pairs", type=int, default=0, help="also this many pairs of look-alike places that do not overlap")
+    ap.add_argument("--large-pairs", type=int, default=0, help="also this many synthetic pairs of large maps (~550 cells a side)")
     ap.add_argument("--rbpf-seeds", default="0,1", help="simulation seeds, one run per world and seed")
     ap.add_argument("--rbpf-cache", type=Path, default=None, help="map cache folder (default OUT/rbpf_maps)")
     ap.add_argument("--out", type=Path, default=Path("out/merge_bench"))
@@ -910,14 +925,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     cache = args.rbpf_cache or out / "rbpf_maps"
     result = run_suite(args.pairs, args.seed, methods, growth=not args.no_growth,
                        world_pairs=args.world_pairs, rbpf=args.rbpf, rbpf_seeds=seeds, rbpf_cache_dir=cache,
-                       twins=args.twin_pairs)
+                       twins=args.twin_pairs, large=args.large_pairs)
     rows = result.pop("rows")
-    for name in ("worlds", "rbpf", "twins"):
+    for name in SETS:
         if name in result:
             rows += result[name].pop("rows")
     write_json(out / "rows.json", rows)
     write_json(out / "metrics.json", result)
-    print(json.dumps({k: v["summary"] if k in ("worlds", "rbpf", "twins") else v for k, v in result.items() if k in ("summary", "worlds", "rbpf", "twins")}, indent=1, default=float))
+    print(json.dumps({k: v["summary"] if k in SETS else v for k, v in result.items() if k in ("summary", *SETS)}, indent=1, default=float))
     return 0
 
 

@@ -91,3 +91,20 @@ def test_free_space_in_wall_blocks_is_dropped_only_when_asked():
     _, f5b = render.coarse_layers(occ, free, 5, sigma=0, free_in_wall_blocks=False)
     assert np.isclose(f5[2, 0], 0.8)  # the wall's block: 20 of its 25 cells free
     assert f5b[2, 0] == 0.0 and f5b[0, 0] == 1.0
+
+
+def test_large_pairs_are_large_maps_and_merge():
+    from cslam.merge import benchmark as bm
+
+    pairs = bm.large_pairs(3, 0)
+    cfg = search.SearchConfig()
+    for p in pairs:
+        side = max(p.map_a.shape + p.map_b.shape)
+        assert int(round(side / cfg.coarse_cells)) >= cfg.large_factor
+    overlapping = [p for p in pairs if p.overlap >= 0.3]
+    assert overlapping
+    for p in overlapping:
+        res = merge_pair(p.map_a, p.map_b)
+        iy, ix = np.nonzero(p.map_b.known())
+        rot, trans = tf.error(res.transform, p.true_b_to_a, p.map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0))
+        assert res.accepted and rot <= bm.SUCCESS_ROT_RAD and trans <= bm.SUCCESS_TRANS_M
