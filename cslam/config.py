@@ -7,10 +7,11 @@ Two profiles ship:
 - `sick`: GMapping's defaults for SICK-type lasers in CARMEN logs (30 particles,
   linearUpdate 1.0, angularUpdate 0.5), one configuration for every such log,
   plus the recovery search (`cslam.recovery`, not in GMapping), and without
-  GMapping's free-cell test (`matcher.free_cell_test` false): its whole-cell step
-  back makes the score depend on how the walls lie on the grid; without it aces
-  (20 seeds) goes from 0.059 to 0.054 m and fr079 (10 seeds) from 0.054 to
-  0.049 m (BENCHMARKS.md).
+  the free-cell test GMapping's code means (`matcher.free_cell_test` false; the
+  C++ code as written tests a far-away cell, so it runs without it too): its
+  whole-cell step back makes the score depend on how the walls lie on the grid;
+  without it aces (20 seeds) goes from 0.059 to 0.054 m and fr079 (10 seeds)
+  from 0.054 to 0.049 m (BENCHMARKS.md).
 - `turtlebot3`: the TurtleBot3 gmapping configuration (100 particles, 0.05 m,
   maxUrange 3.0, linearUpdate 1.0, angularUpdate 0.2, minimumScore 50), plus
   the odometry prior in the climb (`matcher.odom_prior_weight` 4, not in
@@ -108,9 +109,11 @@ class MatcherConfig:
         lsigma: std of the end-point distance in the likelihood (`lsigma`, m).
         ogain: weight smoothing, gain = 1 / (ogain * particles) (`ogain`).
         kernel_size: half size of the search window for the nearest hit (`kernelSize`).
-        free_cell_test: GMapping's test that a window cell counts only if the cell one
-            free step (sqrt 2 cells) back along the beam does not block it (off in
-            the `sick` profile, on in `turtlebot3`; see the module docstring).
+        free_cell_test: the test GMapping's code means: a window cell counts only if
+            the cell one free step (sqrt 2 cells) back along the beam does not block
+            it (off in the `sick` profile, on in `turtlebot3`; see the matcher's
+            module docstring). The C++ code as written tests a far-away cell, so in
+            effect it runs without the test (EXPERIMENTS.md).
         lstep: first linear step of the hill climber (`lstep`, m).
         astep: first angular step (`astep`, rad).
         iterations: step halvings (`iterations`).
@@ -317,7 +320,8 @@ PROFILES: dict[str, SlamConfig] = {
         grid=GridConfig(initial_size_m=40.0),
         motion=MotionConfig(),
         # No free-cell test: measured on aces and fr079 (seeds, and aces at turned start
-        # headings) in BENCHMARKS.md; GMapping's test is `free_cell_test: true`.
+        # headings) in BENCHMARKS.md; the test GMapping's code means is
+        # `free_cell_test: true` (the C++ code as written does not apply it).
         matcher=MatcherConfig(max_urange_m=80.0, free_cell_test=False),
         filter=FilterConfig(particles=30, linear_update=1.0, angular_update=0.5, gain_particle_cap=30),
         # Not in GMapping: a wide search when the best match is poor (fr079's fast

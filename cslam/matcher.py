@@ -9,9 +9,12 @@ the one whose mean hit point is nearest to the end point, at distance d. Then
     score      += exp(-d^2 / sigma)                  (for the hill climber)
     likelihood += -d^2 / lsigma   or, if none found, null_likelihood / lsigma
 
-The free-cell test is optional (`free_cell_test`). Its step back is a whole-cell
-offset, so for a beam that grazes a wall it usually lands on the wall's own next
-cell and rejects the true match; which beams it rejects depends on how they lie
+The free-cell test is optional (`free_cell_test`). The C++ GMapping means it but
+does not run it: its step back is delta^2 x sqrt 2 (3.5 mm) and its offset is
+`world2map` of a difference vector, the world origin's cell index, so the cell it
+tests lies hundreds of cells away (EXPERIMENTS.md, "The free-cell test and the
+heading"). Here the step back is a whole-cell offset, so for a beam that grazes a
+wall it usually lands on the wall's own next cell and rejects the true match; which beams it rejects depends on how they lie
 against the grid's axes, not the wall. That makes the score rugged in heading:
 in a bare corridor the climbs from the true pose scatter by 0.5-0.7 deg with the
 test and by under 0.1 deg without it, and a filter in a corridor turned 1-2 deg
