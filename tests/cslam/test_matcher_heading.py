@@ -1,9 +1,10 @@
-"""The matcher's heading in a bare corridor, and GMapping's free-cell test.
+"""The matcher's heading in a bare corridor, and the free-cell test GMapping's code means.
 
 A map built at the true poses of a 12 x 1.3 m corridor (the `loop` world's kind),
 then each scan matched from its own true pose: the climb should stay at the true
-heading. GMapping's free-cell test (a window cell counts only if the cell one free
-step back along the beam does not block it) rejects, for a beam that grazes a
+heading. The free-cell test (a window cell counts only if the cell one free
+step back along the beam does not block it; the C++ GMapping means it, its code
+tests a far-away cell instead) rejects, for a beam that grazes a
 wall, the wall's own next cell, and which beams it rejects depends on how they lie
 against the grid, not the wall: the score turns rugged in heading and the climb
 stops 0.5-0.7 deg off (std over the scans), against under 0.1 deg without the test
