@@ -14,8 +14,9 @@ does not run it: its step back is delta^2 x sqrt 2 (3.5 mm) and its offset is
 `world2map` of a difference vector, the world origin's cell index, so the cell it
 tests lies hundreds of cells away (EXPERIMENTS.md, "The free-cell test and the
 heading"). Here the step back is a whole-cell offset, so for a beam that grazes a
-wall it usually lands on the wall's own next cell and rejects the true match; which beams it rejects depends on how they lie
-against the grid's axes, not the wall. That makes the score rugged in heading:
+wall it usually lands on the wall's own next cell and rejects the true match;
+which beams it rejects depends on how they lie against the grid's axes, not the
+wall. That makes the score rugged in heading:
 in a bare corridor the climbs from the true pose scatter by 0.5-0.7 deg with the
 test and by under 0.1 deg without it, and a filter in a corridor turned 1-2 deg
 against the grid drifts toward the grid's axis (EXPERIMENTS.md, "The free-cell
