@@ -76,6 +76,11 @@ class OccupancyMap:
         """World (x, y) of the centres of cells `ixy` [..., 2] given as (ix, iy)."""
         return (np.asarray(ixy, dtype=np.float64) + 0.5) * self.resolution_m + np.asarray(self.origin_xy)
 
+    def known_centroid(self) -> np.ndarray:
+        """World (x, y) of the mean of the known cells' centres (where merge errors are measured); NaN if none."""
+        iy, ix = np.nonzero(self.known())
+        return self.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
+
     def occupied_points(self, thresh: float = OCCUPIED_THRESH) -> np.ndarray:
         """World (x, y) of the centres of all occupied cells, shape [K, 2]."""
         iy, ix = np.nonzero(self.occupied(thresh))

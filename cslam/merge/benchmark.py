@@ -519,8 +519,7 @@ def map_consistent_transform(map_a: OccupancyMap, map_b: OccupancyMap, true_b_to
     refiner = IcpRefiner(occ_a, map_a.origin_xy, pts_b, map_a.resolution_m, surface_normals(occ_a, free_a), surface_normals(occ_b, free_b), max_points=4000)
     t, _ = refiner.refine(np.asarray(true_b_to_a, float), iters=20, gate_cells=(6.0, 1.0), passes=2)
     v = Verifier(map_a, map_b)
-    iy, ix = np.nonzero(map_b.known())
-    rot_d, trans_d = tf.error(t, true_b_to_a, map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0))
+    rot_d, trans_d = tf.error(t, true_b_to_a, map_b.known_centroid())
     # a SLAM map is centimetres off, not metres: a refinement that wanders off is a
     # slide along a featureless overlap, and the truth stays the reference
     near = rot_d <= FALSE_ROT_RAD and trans_d <= FALSE_TRANS_M
@@ -697,9 +696,7 @@ def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "m
     rows = []
     it = progress(pairs) if progress else pairs
     for pair in it:
-        kb = pair.map_b.known()
-        iy, ix = np.nonzero(kb)
-        centroid = pair.map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
+        centroid = pair.map_b.known_centroid()
         for method in methods:
             rng = np.random.default_rng([seed, pair.pair_id])
             t0, c0 = time.perf_counter(), time.process_time()

@@ -55,9 +55,7 @@ def main() -> None:
     t0 = time.process_time()
     res = merge_pair(map_a, map_b)
     cpu = time.process_time() - t0
-    iy, ix = np.nonzero(map_b.known())
-    at = map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
-    rot, trans = tf.error(res.transform, reference, at)
+    rot, trans = tf.error(res.transform, reference, map_b.known_centroid())
     v_ref = Verifier(map_a, map_b).check(reference)
     result = {
         "log": str(args.log), "seed": args.seed, "particles": args.particles, "readings": len(log.readings),

@@ -63,8 +63,7 @@ def _rot90(grid: OccupancyMap, k: int, origin=(0.0, 0.0)) -> tuple[OccupancyMap,
 
 
 def _errors(est: np.ndarray, true: np.ndarray, grid_b: OccupancyMap) -> tuple[float, float]:
-    iy, ix = np.nonzero(grid_b.known())
-    return tf.error(est, true, grid_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0))
+    return tf.error(est, true, grid_b.known_centroid())
 
 
 @pytest.mark.parametrize("k", [1, 2, 3])

@@ -173,8 +173,7 @@ def test_loop_world_rival_that_the_maps_prefer_is_promoted(monkeypatch):
     from cslam.merge.api import merge_pair
 
     pair = bm.generate_pairs(4, 2, plan_source="worlds", worlds=("loop",), no_overlap_fraction=0.0)[3]
-    iy, ix = np.nonzero(pair.map_b.known())
-    centroid = pair.map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
+    centroid = pair.map_b.known_centroid()
     res = merge_pair(pair.map_a, pair.map_b)
     assert res.accepted, res.reason
     rot_err, trans_err = tf.error(res.transform, pair.true_b_to_a, centroid)
