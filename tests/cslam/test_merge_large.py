@@ -22,9 +22,7 @@ def halves():
     a = load_map(DATA / "half_a.yaml")
     b = load_map(DATA / "half_b.yaml")
     ref = np.array(json.loads((DATA / "reference.json").read_text())["reference_b_to_a"])
-    iy, ix = np.nonzero(b.known())
-    at = b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
-    return a, b, ref, at
+    return a, b, ref, b.known_centroid()
 
 
 def test_fr079_halves_merge_at_the_whole_log_alignment(halves):
@@ -41,9 +39,7 @@ def test_fr079_halves_merge_at_the_whole_log_alignment(halves):
 def test_fr079_halves_merge_the_other_way_round(halves):
     a, b, ref, _ = halves
     res = merge_pair(b, a)
-    iy, ix = np.nonzero(a.known())
-    at_a = a.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
-    rot, trans = tf.error(res.transform, tf.invert(ref), at_a)
+    rot, trans = tf.error(res.transform, tf.invert(ref), a.known_centroid())
     assert res.accepted, res.reason
     assert np.rad2deg(rot) < 0.5 and trans < 0.05
 
@@ -56,11 +52,22 @@ def test_fr079_half_against_a_mirrored_half_is_refused(halves):
     assert not merge_pair(a, mirrored).accepted
 
 
-def test_large_mode_is_taken_only_from_the_large_factor():
-    cfg = search.SearchConfig()
-    assert cfg.large_factor == 3
-    # 400 cells -> factor round(2.5) = 2 (no change); the fr079 halves (795 cells) -> 5
-    assert int(round(400 / cfg.coarse_cells)) < cfg.large_factor <= int(round(795 / cfg.coarse_cells))
+def test_large_mode_changes_the_search_on_large_maps_only():
+    from dataclasses import replace
+
+    from cslam.merge import benchmark as bm
+
+    off = replace(search.SearchConfig(), large_factor=1000)
+
+    def same(p):
+        a, b = search.search_hypotheses(p.map_a, p.map_b), search.search_hypotheses(p.map_a, p.map_b, off)
+        return len(a) == len(b) and all(np.array_equal(t, u) and s == v for (t, s), (u, v) in zip(a, b))
+
+    small = bm.generate_pairs(2, 0, no_overlap_fraction=0.0)  # ~300 cells a side: factor 2
+    assert all(max(p.map_a.shape + p.map_b.shape) <= 400 for p in small)
+    assert all(same(p) for p in small)
+    large = bm.large_pairs(2, 0)  # ~550 cells: factor 3 and up
+    assert not any(same(p) for p in large)
 
 
 def test_rotation_offsets_keep_flip_pairs_adjacent_and_step_one_block_at_the_reach():
@@ -105,6 +112,5 @@ def test_large_pairs_are_large_maps_and_merge():
     assert overlapping
     for p in overlapping:
         res = merge_pair(p.map_a, p.map_b)
-        iy, ix = np.nonzero(p.map_b.known())
-        rot, trans = tf.error(res.transform, p.true_b_to_a, p.map_b.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0))
+        rot, trans = tf.error(res.transform, p.true_b_to_a, p.map_b.known_centroid())
         assert res.accepted and rot <= bm.SUCCESS_ROT_RAD and trans <= bm.SUCCESS_TRANS_M
