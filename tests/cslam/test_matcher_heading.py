@@ -56,6 +56,6 @@ def test_heading_holds_without_the_free_cell_test(angle_deg):
 
 @pytest.mark.parametrize("angle_deg", [0.0, 1.0])
 def test_free_cell_test_scatters_the_heading(angle_deg):
-    # GMapping's test, kept as an option: the same climbs scatter by 0.5-0.7 deg.
+    # The test GMapping's code means, kept as an option: the same climbs scatter by 0.5-0.7 deg.
     errs = _heading_errors_deg(angle_deg, free_cell_test=True)
     assert errs.std() > 0.3, errs.std()

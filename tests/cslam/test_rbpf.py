@@ -165,7 +165,7 @@ def test_whole_aces_relation_error_target():
 
 @pytest.mark.slow
 def test_whole_aces_seed_4_corridor_slide_is_taken_back():
-    # With GMapping's free-cell test, seed 4's filter slides ~1.5 m along the first
+    # With the free-cell test (as GMapping's code means it), seed 4's filter slides ~1.5 m along the first
     # loop's corridor: 0.078 m without the recovery's slide grid, 0.050 m with it
     # (BENCHMARKS.md, ten seeds). The shipped sick profile (no free-cell test) does
     # not slide there (0.051 m, nothing taken), so the test keeps the test on.

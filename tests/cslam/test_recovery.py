@@ -196,7 +196,7 @@ def _run(spec, t, true, odom, ranges, recovery, seed=0, free_cell_test=True):
     # A short-reach climber (first yaw step 0.6 deg, not 2.9) stands in for long
     # ranges, where a yaw error moves the end points out of the climber's basin;
     # in this small room the shipped climber reaches ~24 deg by itself.
-    # GMapping's free-cell test on: the sick profile's climb without it recovers
+    # The free-cell test on (as GMapping's code means it): the sick profile's climb without it recovers
     # from these turn errors by itself (test below), so the search would not run.
     cfg = replace(cfg, recovery=recovery, matcher=replace(cfg.matcher, free_cell_test=free_cell_test)).validate()
     f = Rbpf(spec, cfg, seed, initial_pose=true[0])
