@@ -314,10 +314,12 @@ def _judge(
         )
     # last, as it looks at the one transform about to be accepted: a look-alike
     # place passes every count above and fails here (`contradiction`)
-    contradicted_m = ctx.contradiction.largest_m(best_t)
-    if contradicted_m >= contradiction.MAX_CONTRADICTED_M:
+    contradicted = ctx.contradiction.measure(best_t)
+    if contradicted.refuses():
+        size_m = (contradicted.joined_m if contradicted.joined_m >= contradiction.MAX_CONTRADICTED_M
+                  else contradicted.solid_m)
         return reject(
-            f"{NO_OVERLAP}: an obstacle with {contradicted_m:.2f} m of surface in one map stands in "
+            f"{NO_OVERLAP}: an obstacle with {size_m:.2f} m of surface in one map stands in "
             f"the other's free space (a look-alike place, or the place changed)"
         )
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)

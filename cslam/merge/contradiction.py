@@ -11,21 +11,35 @@ saw free floor, far from any wall of A. Two such rooms score an index of
 
 This check measures that: B's occupied cells moved into A that land in A's
 free space farther than `FAR_M` from every occupied cell of A (and `EDGE_M`
-from A's unknown cells), grouped into
-8-connected clusters (cells up to two apart join), and the same from A into
-B. The largest cluster's size, in metres of obstacle surface (cells times the
-resolution), is the figure; a merge whose largest contradicted obstacle is
-`MAX_CONTRADICTED_M` or more is refused.
+from A's unknown cells), grouped into clusters, and the same from A into B.
+Two cluster sizes are measured, in metres of obstacle surface (cells times the
+resolution):
+- joined: 8-connected with cells up to two apart joining (an outline seen with
+  gaps is one obstacle); a merge with a joined cluster of `MAX_CONTRADICTED_M`
+  or more is refused;
+- solid: 8-connected cells only; a merge with a solid cluster of
+  `MAX_SOLID_M` or more is refused. A robot or person passing in front of the
+  laser leaves a dotted trail, one return every processed scan, which the join
+  counts as one long obstacle; an object's outline is solid. Under true
+  alignments the trails are what the check sees, so the solid limit can be
+  lower.
 
-Thresholds (fixed on measured maps, see BENCHMARKS.md "The `office` twin
-rooms"): true merges of RBPF maps from simulation reach 0.85 m (a thin streak,
-likely another robot seen driving by), of the synthetic and world-raster sets 0.15 m, of the two
-halves of the real fr079 log 0.55 m; the office twin-room aliases of `cslam
-run` reach 3.3-4.45 m, and 46 of 63 look-alike aliases of the benchmark's twin
-set (seeds 0-2) 1.5 m or more.
+Thresholds (fixed on measured maps, see BENCHMARKS.md "The `office` twin rooms"
+and "Solid obstacles"): joined, true merges of RBPF maps from simulation reach 0.85 m (a
+dotted streak: another robot seen driving by), of the synthetic and
+world-raster sets 0.15 m, of the two halves of the real fr079 log 0.55-0.6 m;
+the office twin-room aliases of `cslam run` reach 3.3-4.45 m, and 46 of 63
+look-alike aliases of the benchmark's twin set (seeds 0-2) 1.5 m or more.
+Solid, true merges reach 0.25 m in simulation (the benchmark's accepted merges
+and the truth of every overlapping pair at seed 0, 36 robot pairs of `cslam
+run`) and 0.6 m on the fr079 halves (people standing, or the building changed
+between the halves), so `MAX_SOLID_M` is 1.0 m; 12 of the 22 twin-set aliases
+the joined limit lets through (seeds 0-4) are solid at 1.0 m or more.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -41,6 +55,7 @@ FAR_M = 0.3
 # without those cells)
 EDGE_M = 0.15
 MAX_CONTRADICTED_M = 1.5
+MAX_SOLID_M = 1.0
 _JOIN = np.ones((3, 3), np.uint8)  # cells two apart (one unseen between) are one obstacle
 
 
@@ -59,9 +74,21 @@ class _Side:
         self.occ_pts = render.points_of(occ, grid)
 
 
+@dataclass(frozen=True)
+class Contradicted:
+    """The largest obstacle of either map in the other's clear free space (m of surface)."""
+
+    joined_m: float  # cells up to two apart join (an outline seen with gaps)
+    solid_m: float  # 8-connected cells only (a dotted trail splits into its dots)
+
+    def refuses(self) -> bool:
+        """True when either size reaches its limit (`MAX_CONTRADICTED_M`, `MAX_SOLID_M`)."""
+        return self.joined_m >= MAX_CONTRADICTED_M or self.solid_m >= MAX_SOLID_M
+
+
 class ContradictionCheck:
     """Prepares both maps on first use (most pairs are refused before it is
-    needed); `largest_m(t)` scores one transform (B -> A)."""
+    needed); `measure(t)` scores one transform (B -> A)."""
 
     def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, far_m: float = FAR_M, edge_m: float = EDGE_M) -> None:
         if abs(grid_a.resolution_m - grid_b.resolution_m) > 1e-9 * grid_a.resolution_m:
@@ -70,32 +97,41 @@ class ContradictionCheck:
         self._sides: tuple[_Side, _Side] | None = None
         self._far_m, self._edge_m = float(far_m), float(edge_m)
 
-    def largest_m(self, t: np.ndarray) -> float:
-        """Surface (m) of the largest obstacle of either map lying in the other's
-        clear free space (farther than `far_m` from its walls and `edge_m` from
-        its unknown cells), under `t`."""
+    def measure(self, t: np.ndarray) -> Contradicted:
+        """The largest obstacle of either map lying in the other's clear free
+        space (farther than `far_m` from its walls and `edge_m` from its unknown
+        cells), under `t`, joined and solid."""
         if self._sides is None:
             self._sides = (_Side(self._grids[0], self._far_m, self._edge_m), _Side(self._grids[1], self._far_m, self._edge_m))
         a, b = self._sides
         t = np.asarray(t, dtype=np.float64)
-        return max(self._one_way(b, a, t), self._one_way(a, b, tf.invert(t)))
+        (j1, s1), (j2, s2) = self._one_way(b, a, t), self._one_way(a, b, tf.invert(t))
+        return Contradicted(max(j1, j2), max(s1, s2))
 
-    def _one_way(self, src: _Side, dst: _Side, t: np.ndarray) -> float:
-        """Largest cluster of `src`'s walls moved by `t` into `dst`'s far free space."""
+    def largest_m(self, t: np.ndarray) -> float:
+        """The joined size of `measure(t)` (m of surface)."""
+        return self.measure(t).joined_m
+
+    def _one_way(self, src: _Side, dst: _Side, t: np.ndarray) -> tuple[float, float]:
+        """Largest cluster (joined, solid) of `src`'s walls moved by `t` into `dst`'s far free space."""
         if src.occ_pts.shape[0] == 0:
-            return 0.0
+            return 0.0, 0.0
         ix, iy = dst.grid.cell_of(tf.apply(t, src.occ_pts)).T
         ny, nx = dst.clear.shape
         inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         ix, iy = ix[inside], iy[inside]
         seen_through = dst.clear[iy, ix]
         if not seen_through.any():
-            return 0.0
+            return 0.0, 0.0
         ix, iy = ix[seen_through], iy[seen_through]
         # cluster in a window around the hits only: the map can be large
         x0, y0 = int(ix.min()), int(iy.min())
         mask = np.zeros((int(iy.max()) - y0 + 3, int(ix.max()) - x0 + 3), np.uint8)
         mask[iy - y0 + 1, ix - x0 + 1] = 1
+        hit = mask.astype(bool)
         n, labels = cv2.connectedComponents(cv2.dilate(mask, _JOIN), connectivity=8)
-        counts = np.bincount(labels[mask.astype(bool)], minlength=n)[1:]
-        return float(counts.max()) * dst.grid.resolution_m
+        joined = np.bincount(labels[hit], minlength=n)[1:]
+        n, labels = cv2.connectedComponents(mask, connectivity=8)
+        solid = np.bincount(labels[hit], minlength=n)[1:]
+        res = dst.grid.resolution_m
+        return float(joined.max()) * res, float(solid.max()) * res

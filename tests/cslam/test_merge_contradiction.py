@@ -61,6 +61,26 @@ def test_a_doubled_wall_is_not_a_contradiction():
     assert contradiction.ContradictionCheck(_room(), far).largest_m(np.zeros(3)) == pytest.approx(80 * RES)
 
 
+def test_a_dotted_trail_is_not_an_object_but_a_solid_outline_is():
+    # A robot driving past leaves one return per processed scan: a dotted trail.
+    # 22 dots two cells apart (2.2 m) in the room's free middle: joined they are
+    # 1.1 m of surface, each dot alone 0.05 m; the merge stands
+    trail = _room()
+    trail.log_odds[45, 30:74:2] = 3.0
+    got = contradiction.ContradictionCheck(_room(), trail).measure(np.zeros(3))
+    assert got.joined_m == pytest.approx(22 * RES)
+    assert got.solid_m == pytest.approx(RES)
+    assert not got.refuses()
+    # an object's outline seen solid, 1.2 m: under the joined limit, refused as solid
+    outline = _room()
+    outline.log_odds[45, 30:54] = 3.0
+    got = contradiction.ContradictionCheck(_room(), outline).measure(np.zeros(3))
+    assert got.joined_m == got.solid_m == pytest.approx(24 * RES)
+    assert got.joined_m < contradiction.MAX_CONTRADICTED_M
+    assert got.solid_m >= contradiction.MAX_SOLID_M
+    assert got.refuses()
+
+
 def test_a_wall_where_the_other_map_carved_free_up_to_its_unknown_is_not_a_contradiction():
     # A missed its right wall: grazing rays carved free space through it up to
     # the unknown beyond (as in a long corridor). B's wall there lies in A's
@@ -95,6 +115,7 @@ def test_office_twin_rooms_are_refused_for_their_furniture(monkeypatch):
     # without the check the look-alike placement is accepted, 10 m from the truth
     limit_m = contradiction.MAX_CONTRADICTED_M
     monkeypatch.setattr(contradiction, "MAX_CONTRADICTED_M", np.inf)
+    monkeypatch.setattr(contradiction, "MAX_SOLID_M", np.inf)
     alias = api.merge_pair(a, b)
     assert alias.accepted and alias.acceptance_index >= 0.98
     truth = np.array([17.6, 0.0, np.pi])  # compose(inverse(spawn_0), spawn_1) of `office`

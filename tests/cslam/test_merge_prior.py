@@ -48,6 +48,7 @@ def test_a_prior_passes_the_same_checks(monkeypatch):
     a, b = load_map(DATA / "office_twin" / "robot_0.yaml"), load_map(DATA / "office_twin" / "robot_1.yaml")
     with monkeypatch.context() as m:
         m.setattr(contradiction, "MAX_CONTRADICTED_M", np.inf)
+        m.setattr(contradiction, "MAX_SOLID_M", np.inf)
         alias = api.merge_pair(a, b)
     assert alias.accepted
     res = api.merge_pair(a, b, prior_hypotheses=[alias.transform])
