@@ -122,3 +122,30 @@ def test_office_twin_rooms_are_refused_for_their_furniture(monkeypatch):
     _, trans = tf.error(alias.transform, truth, np.zeros(2))
     assert trans > 5.0
     assert contradiction.ContradictionCheck(a, b).largest_m(alias.transform) > 2 * limit_m
+
+
+def test_a_true_merge_with_a_robots_trail_is_accepted(monkeypatch):
+    # `cslam run --world office` maps (tests/data/README.md): robot_2 saw another
+    # robot drive through a doorway and kept its dotted trail, where robot_0 saw
+    # clear floor. Joined, the trail is 0.6 m of obstacle; solid, its dots are
+    # 0.05-0.15 m each. Given the alignment as a prior (as the pipeline passes
+    # a pair's last accepted one; on these final maps the search alone does
+    # not propose it), the merge is accepted there
+    import json
+
+    d = DATA / "office_trail"
+    a, b = load_map(d / "robot_0.yaml"), load_map(d / "robot_2.yaml")
+    ref = np.array(json.loads((d / "truth.json").read_text())["map_b_to_a"])
+    got = contradiction.ContradictionCheck(a, b).measure(ref)
+    assert got.joined_m == pytest.approx(0.6)
+    assert got.solid_m <= 0.25
+    res = api.merge_pair(a, b, prior_hypotheses=[ref])
+    assert res.accepted, res.reason
+    rot, trans = tf.error(res.transform, ref, b.known_centroid())
+    assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
+    # a joined limit low enough to catch the twin aliases the solid one does
+    # would refuse this true merge
+    monkeypatch.setattr(contradiction, "MAX_CONTRADICTED_M", 0.6)
+    refused = api.merge_pair(a, b, prior_hypotheses=[ref])
+    assert not refused.accepted and "free space" in refused.reason, refused.reason
+
