@@ -86,9 +86,15 @@ def main(args: argparse.Namespace) -> int:
             "inconsistent_edges": [[names[i], names[j]] for i, j in result.inconsistent_edges],
         },
     )
-    for t in result.transforms:
+    for k, t in enumerate(result.transforms):
         state = "merged" if t.accepted else "not merged (no reliable overlap yet)"
         print(f"{t.name}: {state}  dx={t.dx:.3f} m dy={t.dy:.3f} m dyaw={np.rad2deg(t.dyaw):.2f} deg  acceptance={t.acceptance_index:.3f}")
+        if not t.accepted:
+            # why: its pair that came nearest to a merge (all pairs are in metrics.json)
+            mine = [p for (i, j), p in result.pairs.items() if k in (i, j)]
+            if mine:
+                nearest = max(mine, key=lambda p: (p.acceptance_index, p.overlap_cells))
+                print(f"  nearest: {nearest.reason}")
     print(f"wrote {out / 'merged.yaml'}, transforms.json, merged.png, metrics.json")
     return 0
 

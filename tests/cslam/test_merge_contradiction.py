@@ -149,3 +149,14 @@ def test_a_true_merge_with_a_robots_trail_is_accepted(monkeypatch):
     refused = api.merge_pair(a, b, prior_hypotheses=[ref])
     assert not refused.accepted and "free space" in refused.reason, refused.reason
 
+
+def test_merge_command_says_why_a_map_stays_unmerged(tmp_path, capsys):
+    from cslam.cli import main
+
+    paths = [DATA / "office_twin" / f"robot_{k}.yaml" for k in (0, 1)]
+    assert main(["merge", *map(str, paths), "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "robot_1: not merged" in out
+    assert "nearest: no reliable overlap yet: an obstacle with" in out
+    assert "robot_0: merged" in out and out.count("nearest:") == 1
+
