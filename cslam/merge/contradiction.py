@@ -20,9 +20,9 @@ resolution):
 - solid: 8-connected cells only; a merge with a solid cluster of
   `MAX_SOLID_M` or more is refused. A robot or person passing in front of the
   laser leaves a dotted trail, one return every processed scan, which the join
-  counts as one long obstacle; an object's outline is solid. Under true
-  alignments the trails are what the check sees, so the solid limit can be
-  lower.
+  counts as one long obstacle; an object's outline is solid. At the true
+  alignments measured, trails were the largest contradictions, so the solid
+  limit can be lower.
 
 Thresholds (fixed on measured maps, see BENCHMARKS.md "The `office` twin rooms"
 and "Solid obstacles"): joined, true merges of RBPF maps from simulation reach 0.85 m (a
