@@ -86,9 +86,10 @@ def _run_section(section: str, args: argparse.Namespace) -> dict:
         if quick:
             return run_suite(40, seed=args.seed, growth=False, show_progress=True)
         # The synthetic set, pairs from the shipped worlds' rasters, pairs of maps
-        # the RBPF built in simulation (cached under --out/rbpf_maps), and large maps.
+        # the RBPF built in simulation (cached under --out/rbpf_maps), look-alike
+        # places (every merge there is false), and large maps.
         return run_suite(300, seed=args.seed, growth=True, show_progress=True, world_pairs=100, rbpf=True,
-                         rbpf_cache_dir=args.out / "rbpf_maps", large=40)
+                         rbpf_cache_dir=args.out / "rbpf_maps", twins=40, large=40)
     if section == "ann":
         from cslam.ann.bench import bench_inference
 
