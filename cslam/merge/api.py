@@ -2,7 +2,10 @@
 
 Method "ours": hypotheses from the rotation-spectrum + correlation search and
 from ORB features + our RANSAC, all verified on the grids, the best few
-refined by ICP, then accepted only if the winner passes the acceptance
+refined by ICP (hypotheses that only touch A's walls from behind, contacts,
+are dropped; when all of the search's are, a wide search keeps up to 25 peaks
+per rotation, and its winner needs acceptance index 0.99), then accepted only if
+the winner passes the acceptance
 thresholds and no clearly different alignment does nearly as well: neither a
 runner-up of the search nor an explicit rival (the winner slid along the wall
 axes or turned by 90/180/270 deg, refined), which repetitive structure makes.
@@ -18,7 +21,7 @@ Either way a rejected pair reports "no reliable overlap yet" and fuses nothing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -60,6 +63,15 @@ _RIVAL_MIN_WALL_CELLS = 150  # the wall count winners had to reach before `verif
 # a rival whose disagreement rate is higher than the winner's at this level
 # (exact conditional binomial test) is told apart by the maps: not a symmetry
 _RIVAL_SIGNIFICANCE = 1e-3
+# When every hypothesis is a contact (small maps with strong outer walls: B's walls
+# on A's from outside outrank the truth, which was the 10th-24th peak of its
+# rotation in the `lab` pairs), search again keeping more peaks. Testing ~200
+# hypotheses instead of 12 makes a spurious pass likelier, so the winner must
+# disagree at half the usual rate: the `loop` ring's half-turn alias of two disjoint
+# corners scores 0.987 (tests/data/loop_corners), the recovered truths 0.9975-1.0
+# (BENCHMARKS.md, "The wide search").
+_WIDE_SEARCH: search.SearchConfig | None = search.SearchConfig(peaks_per_rotation=25, max_hypotheses=200)
+_WIDE_MIN_ACCEPTANCE = 0.99
 
 
 @dataclass
@@ -190,6 +202,14 @@ def merge_pair(
     # (`Verification.contact_only`): left out of the ranking, so they neither win
     # nor crowd the truth out of the refined few; the rival check is unchanged
     scored = [(v, t) for v, t in scored if not v.contact_only]
+    wide = False
+    if not scored and _WIDE_SEARCH is not None:
+        # every hypothesis only touched A's walls from behind: the truth may be the
+        # first peak past them, so search again with room for more peaks
+        wide = True
+        more = [t for t, _ in search.search_hypotheses(grid_a, grid_b, _WIDE_SEARCH)]
+        scored = sorted(((verifier.check(t, stride=4), t) for t in more), key=lambda vt: -vt[0].rank)
+        scored = [(v, t) for v, t in scored if not v.contact_only]
     if not scored:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no hypothesis shares free space")
     (occ_a, free_a), (occ_b, free_b) = render.masks(grid_a), render.masks(grid_b)
@@ -214,7 +234,12 @@ def merge_pair(
         refined.append((verifier.check(t_ref), t_ref))
     refined.sort(key=lambda vt: (not vt[0].contact_only, vt[0].rank), reverse=True)
     best_v, best_t = _polish(ctx, *refined[0])
-    return _judge(ctx, best_v, best_t, refined[1:] + scored[_REFINE_TOP:], may_promote=True)
+    result = _judge(ctx, best_v, best_t, refined[1:] + scored[_REFINE_TOP:], may_promote=True)
+    if wide and result.accepted and result.acceptance_index < _WIDE_MIN_ACCEPTANCE:
+        result = replace(result, accepted=False, reason=(
+            f"{NO_OVERLAP}: found only by the wide search, acceptance index {result.acceptance_index:.3f} "
+            f"< {_WIDE_MIN_ACCEPTANCE}"))
+    return result
 
 
 @dataclass

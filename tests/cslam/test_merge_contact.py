@@ -80,13 +80,16 @@ def test_lab_pair_whose_truth_was_crowded_out_by_contacts_now_merges():
     assert row["accepted"] and row["success"], row
 
 
-def test_benchmark_oracle_tells_a_search_miss_from_a_refusal():
-    # World-raster pair 6 (lab, 41 % overlap): every hypothesis of the search is a
-    # contact, so ours refuses it; with the truth injected (the "oracle" pseudo-method)
-    # the verification accepts it, which marks the failure as the search's.
+def test_benchmark_oracle_tells_a_search_miss_from_a_refusal(monkeypatch):
+    # World-raster pair 6 (lab, 41 % overlap): every hypothesis of the usual search
+    # is a contact. Without the wide search that follows, ours refuses it; with the
+    # truth injected (the "oracle" pseudo-method) the verification accepts it, which
+    # marks the failure as the search's.
+    from cslam.merge import api
     from cslam.merge.benchmark import run_benchmark
 
     pairs = generate_pairs(100, 0, plan_source="worlds", worlds=("lab", "loop", "maze", "office"))
+    monkeypatch.setattr(api, "_WIDE_SEARCH", None)
     rows = {r["method"]: r for r in run_benchmark([pairs[6]], methods=["ours", "oracle"], seed=0)["rows"]}
     assert rows["ours"]["kind"] == "overlap" and rows["ours"]["overlap"] >= 0.3
     assert not rows["ours"]["accepted"], rows["ours"]
@@ -94,3 +97,43 @@ def test_benchmark_oracle_tells_a_search_miss_from_a_refusal():
     assert rows["oracle"]["success"], rows["oracle"]
     with pytest.raises(InputError, match="unknown method"):
         run_benchmark([pairs[6]], methods=["best"], seed=0)
+
+
+def test_when_every_hypothesis_is_a_contact_a_wide_search_finds_the_truth():
+    # The same lab pair: the usual search keeps 12 correlation peaks and all are
+    # contacts (B's walls laid on A's outer walls from outside). Searching again
+    # with room for 25 peaks per rotation reaches the truth, which passes the
+    # wide search's stricter index (0.99) and is accepted within 1 deg / 5 cm.
+    from cslam.merge import api
+    from cslam.merge import transform as tf
+
+    pair = generate_pairs(100, 0, plan_source="worlds", worlds=("lab", "loop", "maze", "office"))[6]
+    res = api.merge_pair(pair.map_a, pair.map_b, rng=np.random.default_rng([0, 6]))
+    assert res.accepted, res.reason
+    assert res.acceptance_index >= api._WIDE_MIN_ACCEPTANCE
+    rot, trans = tf.error(res.transform, pair.true_b_to_a, pair.map_b.known_centroid())
+    assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
+
+
+def test_the_wide_search_asks_more_and_refuses_the_loop_rings_look_alike_corners(monkeypatch):
+    # Two disjoint corners of the `loop` ring (tests/data/README.md): every usual
+    # hypothesis is a contact, and the wide search then finds B's corner laid on
+    # A's at the ring's half-turn alias, acceptance index 0.987. Testing 200
+    # hypotheses instead of 12 makes a spurious pass likelier, so the wide
+    # search's winner needs 0.99; at the usual 0.98 this false merge would go in.
+    import json
+    from pathlib import Path
+
+    from cslam.io.mapserver import load_map
+    from cslam.merge import api
+
+    d = Path(__file__).resolve().parents[1] / "data" / "loop_corners"
+    a, b = load_map(d / "a.yaml"), load_map(d / "b.yaml")
+    assert json.loads((d / "truth.json").read_text())["kind"] == "disjoint"
+    res = api.merge_pair(a, b, rng=np.random.default_rng([0, 12]))
+    assert not res.accepted
+    assert "found only by the wide search" in res.reason, res.reason
+    assert 0.98 <= res.acceptance_index < api._WIDE_MIN_ACCEPTANCE
+    monkeypatch.setattr(api, "_WIDE_MIN_ACCEPTANCE", 0.98)
+    assert api.merge_pair(a, b, rng=np.random.default_rng([0, 12])).accepted
+
