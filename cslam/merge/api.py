@@ -196,20 +196,13 @@ def merge_pair(
     hyps += priors
     if not hyps:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no walls to align")
-    # rank every hypothesis on a quarter of B's cells; the refined few get the full check
-    scored = sorted(((verifier.check(t, stride=4), t) for t in hyps), key=lambda vt: -vt[0].rank)
-    # walls touching from behind (no shared free space) are no overlap
-    # (`Verification.contact_only`): left out of the ranking, so they neither win
-    # nor crowd the truth out of the refined few; the rival check is unchanged
-    scored = [(v, t) for v, t in scored if not v.contact_only]
+    scored = _ranked(verifier, hyps)
     wide = False
     if not scored and _WIDE_SEARCH is not None:
         # every hypothesis only touched A's walls from behind: the truth may be the
         # first peak past them, so search again with room for more peaks
         wide = True
-        more = [t for t, _ in search.search_hypotheses(grid_a, grid_b, _WIDE_SEARCH)]
-        scored = sorted(((verifier.check(t, stride=4), t) for t in more), key=lambda vt: -vt[0].rank)
-        scored = [(v, t) for v, t in scored if not v.contact_only]
+        scored = _ranked(verifier, [t for t, _ in search.search_hypotheses(grid_a, grid_b, _WIDE_SEARCH)])
     if not scored:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no hypothesis shares free space")
     (occ_a, free_a), (occ_b, free_b) = render.masks(grid_a), render.masks(grid_b)
@@ -240,6 +233,18 @@ def merge_pair(
             f"{NO_OVERLAP}: found only by the wide search, acceptance index {result.acceptance_index:.3f} "
             f"< {_WIDE_MIN_ACCEPTANCE}"))
     return result
+
+
+def _ranked(verifier: verify.Verifier, hyps: Sequence[np.ndarray]) -> list[tuple[verify.Verification, np.ndarray]]:
+    """Hypotheses checked on a quarter of B's cells (the refined few get the full
+    check), best first, contacts left out.
+
+    Walls touching from behind (no shared free space) are no overlap
+    (`Verification.contact_only`): left out of the ranking, they neither win nor
+    crowd the truth out of the refined few; the rival check is unchanged.
+    """
+    scored = sorted(((verifier.check(t, stride=4), t) for t in hyps), key=lambda vt: -vt[0].rank)
+    return [(v, t) for v, t in scored if not v.contact_only]
 
 
 @dataclass
