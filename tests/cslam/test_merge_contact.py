@@ -136,4 +136,3 @@ def test_the_wide_search_asks_more_and_refuses_the_loop_rings_look_alike_corners
     assert 0.98 <= res.acceptance_index < api._WIDE_MIN_ACCEPTANCE
     monkeypatch.setattr(api, "_WIDE_MIN_ACCEPTANCE", 0.98)
     assert api.merge_pair(a, b, rng=np.random.default_rng([0, 12])).accepted
-

@@ -159,4 +159,3 @@ def test_merge_command_says_why_a_map_stays_unmerged(tmp_path, capsys):
     assert "robot_1: not merged" in out
     assert "nearest: no reliable overlap yet: an obstacle with" in out
     assert "robot_0: merged" in out and out.count("nearest:") == 1
-
