@@ -41,7 +41,7 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from cslam.io.mapserver import load_map, save_map
-    from cslam.merge.api import merge_maps
+    from cslam.merge.api import merge_maps, nearest_pair
 
     if len(args.maps) < 2:
         raise InputError("merge: give at least two map YAML files")
@@ -89,12 +89,10 @@ def main(args: argparse.Namespace) -> int:
     for k, t in enumerate(result.transforms):
         state = "merged" if t.accepted else "not merged (no reliable overlap yet)"
         print(f"{t.name}: {state}  dx={t.dx:.3f} m dy={t.dy:.3f} m dyaw={np.rad2deg(t.dyaw):.2f} deg  acceptance={t.acceptance_index:.3f}")
-        if not t.accepted:
-            # why: its pair that came nearest to a merge (all pairs are in metrics.json)
-            mine = [p for (i, j), p in result.pairs.items() if k in (i, j)]
-            if mine:
-                nearest = max(mine, key=lambda p: (p.acceptance_index, p.overlap_cells))
-                print(f"  nearest: {nearest.reason}")
+        nearest = None if t.accepted else nearest_pair(result.pairs, k)
+        if nearest is not None:
+            # why: the reason of the pair whose confidence and index the line shows (all pairs are in metrics.json)
+            print(f"  nearest: {nearest.reason}")
     print(f"wrote {out / 'merged.yaml'}, transforms.json, merged.png, metrics.json")
     return 0
 

@@ -344,10 +344,8 @@ def _judge(
         )
     # last, as it looks at the one transform about to be accepted: a look-alike
     # place passes every count above and fails here (`contradiction`)
-    contradicted = ctx.contradiction.measure(best_t)
-    if contradicted.refuses():
-        size_m = (contradicted.joined_m if contradicted.joined_m >= contradiction.MAX_CONTRADICTED_M
-                  else contradicted.solid_m)
+    size_m = ctx.contradiction.measure(best_t).refused_size_m()
+    if size_m is not None:
         return reject(
             f"{NO_OVERLAP}: an obstacle with {size_m:.2f} m of surface in one map stands in "
             f"the other's free space (a look-alike place, or the place changed)"
@@ -491,6 +489,11 @@ def _feature_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, kind: str, r
     return [] if res is None else [res.transform]
 
 
+def nearest_pair(pairs: Mapping[tuple[int, int], PairResult], k: int) -> PairResult | None:
+    """Of map k's pairs, the one that came nearest to a merge (highest confidence); None without pairs."""
+    return max((p for e, p in pairs.items() if k in e), key=lambda p: p.confidence, default=None)
+
+
 def merge_maps(
     grids: Sequence[OccupancyMap],
     names: Sequence[str] | None = None,
@@ -540,7 +543,7 @@ def merge_maps(
         for j in range(i + 1, n):
             prior = [prior_pairs[(i, j)]] if (i, j) in prior_pairs else []  # merge_pair's m-explore ignores it
             pairs[(i, j)] = merge_pair(grids[i], grids[j], method=method, rng=rng, prior_hypotheses=prior)
-    centroids = [render.points_of(g.known(), g).mean(axis=0) for g in grids]
+    centroids = [g.known_centroid() for g in grids]
     to_ref, parent_edge, inconsistent = multi.spanning_alignment(n, pairs, reference, centroids)
     fused = fuse.fuse(grids, to_ref, reference)
     out = []
@@ -549,7 +552,7 @@ def merge_maps(
         if k == reference:
             out.append(MapTransform(names[k], 0.0, 0.0, 0.0, 1.0, 1.0, True))
         elif t is None:
-            best = max((p for e, p in pairs.items() if k in e), key=lambda p: p.confidence, default=None)
+            best = nearest_pair(pairs, k)
             out.append(MapTransform(names[k], 0.0, 0.0, 0.0, best.confidence if best else 0.0, best.acceptance_index if best else 0.0, False))
         else:
             p = pairs[parent_edge[k]]

@@ -487,8 +487,7 @@ def rotate_map(grid: OccupancyMap, yaw: float, about_xy: np.ndarray | None = Non
         the old frame sits at apply(T, p) in the new one.
     """
     if about_xy is None:
-        iy, ix = np.nonzero(grid.known())
-        about_xy = grid.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0) if iy.size else np.zeros(2)
+        about_xy = grid.known_centroid() if grid.known().any() else np.zeros(2)
     r = tf.rot(yaw)
     c = np.asarray(about_xy, float)
     old_to_new = np.array([*(c - r @ c), float(tf.wrap_angle(yaw))])
@@ -792,12 +791,17 @@ def summarize(rows: list[dict], methods: Sequence[str], bins: Sequence[tuple[flo
     return out
 
 
-def large_pairs(n_pairs: int = 40, seed: int = 0, radius_m: float = 12.0) -> list[MapPair]:
-    """Synthetic pairs of large maps: views within a `radius_m` disk of a plan
-    (2 radius + 16) x (2 radius + 12) m, about 550 cells a side at 12 m, where the
-    search's large-map mode (`search.SearchConfig.large_factor`) takes over."""
+def _disk_pairs(n_pairs: int, seed: int, radius_m: float, no_overlap_fraction: float = 0.15) -> list[MapPair]:
+    """Synthetic pairs of views within a `radius_m` disk of a plan (2 radius + 16) x (2 radius + 12) m."""
     size = 2 * radius_m + 10.0
-    return generate_pairs(n_pairs, seed, radius_m=radius_m, plan_size_m=(size + 6, size + 2))
+    return generate_pairs(n_pairs, seed, radius_m=radius_m, plan_size_m=(size + 6, size + 2),
+                          no_overlap_fraction=no_overlap_fraction)
+
+
+def large_pairs(n_pairs: int = 40, seed: int = 0, radius_m: float = 12.0) -> list[MapPair]:
+    """Synthetic pairs of large maps (`_disk_pairs`), about 550 cells a side at 12 m,
+    where the search's large-map mode (`search.SearchConfig.large_factor`) takes over."""
+    return _disk_pairs(n_pairs, seed, radius_m)
 
 
 def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence[float] = (3.0, 5.0, 8.0, 12.0), pairs_per_size: int = 5, seed: int = 0) -> list[dict]:
@@ -806,8 +810,7 @@ def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence
 
     out = []
     for radius in radii_m:
-        size = 2 * radius + 10.0
-        pairs = generate_pairs(pairs_per_size, seed, radius_m=radius, plan_size_m=(size + 6, size + 2), no_overlap_fraction=0.0)
+        pairs = _disk_pairs(pairs_per_size, seed, radius, no_overlap_fraction=0.0)
         side = float(np.mean([np.sqrt(p.map_a.log_odds.size) for p in pairs]))
         for method in methods:
             ms, cpu = [], []

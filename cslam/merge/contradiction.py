@@ -81,9 +81,18 @@ class Contradicted:
     joined_m: float  # cells up to two apart join (an outline seen with gaps)
     solid_m: float  # 8-connected cells only (a dotted trail splits into its dots)
 
+    def refused_size_m(self) -> float | None:
+        """The size that reaches its limit (joined first: `MAX_CONTRADICTED_M`, then
+        solid: `MAX_SOLID_M`), or None when neither does."""
+        if self.joined_m >= MAX_CONTRADICTED_M:
+            return self.joined_m
+        if self.solid_m >= MAX_SOLID_M:
+            return self.solid_m
+        return None
+
     def refuses(self) -> bool:
-        """True when either size reaches its limit (`MAX_CONTRADICTED_M`, `MAX_SOLID_M`)."""
-        return self.joined_m >= MAX_CONTRADICTED_M or self.solid_m >= MAX_SOLID_M
+        """True when either size reaches its limit."""
+        return self.refused_size_m() is not None
 
 
 class ContradictionCheck:
