@@ -561,6 +561,43 @@ class TiledGrids:
             origin = origin + np.array([x0, y0]) * self.res
         return OccupancyMap(lo, self.res, (float(origin[0]), float(origin[1])))
 
+    # ---- checkpoints (`cslam.checkpoint`) ---------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        """Arrays that restore these maps exactly (`load_state`).
+
+        Only the tiles in use are kept: a free tile's contents are never read
+        before `_writable` overwrites it, so the rest of the pool restores as zeros.
+        """
+        in_use = np.flatnonzero(self.refcount > 0)
+        return {
+            "origin": self.origin.copy(), "tables": self.tables.copy(), "pool_tiles": np.int64(self.pool.shape[0]),
+            "tile_ids": in_use, "pool": self.pool[in_use], "bits": self.bits[in_use],
+            "refcount": self.refcount.copy(), "free_stack": self.free_stack.copy(), "n_free": np.int64(self.n_free),
+        }
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        """Take the maps `state()` saved (same grid config; shapes checked).
+
+        Raises:
+            ValueError: arrays that do not fit this grid's tiles or particle count.
+        """
+        k = int(state["pool_tiles"])
+        ids = np.asarray(state["tile_ids"], dtype=np.int64)
+        tables = np.asarray(state["tables"], dtype=np.int32)
+        pool = np.zeros((k, *self.pool.shape[1:]), dtype=np.float32)
+        bits = np.zeros((k, *self.bits.shape[1:]), dtype=np.int64)
+        if (tables.ndim != 3 or tables.shape[0] != self.n_particles or state["pool"].shape[1:] != pool.shape[1:]
+                or state["bits"].shape[1:] != bits.shape[1:] or ids.size and (ids.min() < 0 or ids.max() >= k)
+                or tables.max(initial=-1) >= k):
+            raise ValueError(f"grid state does not fit {self.n_particles} particles with {self.tile}-cell tiles")
+        pool[ids] = state["pool"]
+        bits[ids] = state["bits"]
+        self.pool, self.bits, self.tables = pool, bits, tables
+        self.origin = np.asarray(state["origin"], dtype=np.float64).copy()
+        self.refcount = np.asarray(state["refcount"], dtype=np.int32).copy()
+        self.free_stack = np.asarray(state["free_stack"], dtype=np.int32).copy()
+        self.n_free = int(state["n_free"])
+
     def rebuild_bits(self) -> None:
         """Recompute the cell bits from the counts (for a pool written by other means)."""
         self.bits = cell_bits(self.pool)

@@ -347,6 +347,90 @@ class Rbpf:
         self._n_nodes = k
         return dropped
 
+    # ---- checkpoints (`cslam.checkpoint`) ---------------------------------------------
+    # Every attribute is either made again from (spec, config) by the constructor or
+    # saved by `state`; a test holds `vars(filter)` to exactly these two lists, so a
+    # new attribute cannot be left out of checkpoints unnoticed.
+    REBUILT_FIELDS = ("spec", "config", "n", "motion", "matcher", "_laser_offset")
+    _ARRAY_FIELDS = ("poses", "log_weights", "weight_sums", "node_of")
+    _SCALAR_FIELDS = ("_n_nodes", "_tree_stable", "n_tree_compactions", "_lin", "_ang", "_last_update_t",
+                      "n_readings", "n_processed", "n_resamples", "n_match_refused", "last_neff")
+    STATE_FIELDS = (_ARRAY_FIELDS + _SCALAR_FIELDS
+                    + ("rng", "grids", "recovery", "_node_parent", "_node_pose", "_node_reading", "_reading_t",
+                       "_scan_odom", "_odom_last", "_raw_last", "_odom_processed"))
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """Everything the filter has learnt, as arrays and JSON-able scalars.
+
+        `Rbpf(spec, config)` followed by `load_state(*state())` continues exactly
+        as this filter would (same poses, weights, maps and random draws).
+
+        Returns:
+            (arrays keyed by name, scalars including the generator's state).
+        """
+        arrays = {name: getattr(self, name).copy() for name in self._ARRAY_FIELDS}
+        used = self._n_nodes
+        arrays.update(node_parent=self._node_parent[:used].copy(), node_pose=self._node_pose[:used].copy(),
+                      node_reading=self._node_reading[:used].copy(), reading_t=self._reading_t.array(),
+                      scan_odom=self._scan_odom.array())
+        for name in ("_odom_last", "_odom_processed"):
+            if getattr(self, name) is not None:
+                arrays[name.lstrip("_")] = getattr(self, name).copy()
+        if self._raw_last is not None:
+            arrays["raw_last_odom"] = self._raw_last[1].copy()
+        arrays.update({f"grid.{k}": v for k, v in self.grids.state().items()})
+        scalars = {name: getattr(self, name) for name in self._SCALAR_FIELDS}
+        scalars = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in scalars.items()}
+        scalars.update(
+            tree_capacity=int(self._node_parent.size),
+            raw_last_t=None if self._raw_last is None else float(self._raw_last[0]),
+            rng=self.rng.bit_generator.state,
+            recovery={"n_triggers": self.recovery.n_triggers, "n_recovered": self.recovery.n_recovered,
+                      "n_improved": self.recovery.n_improved},
+        )
+        return arrays, scalars
+
+    def load_state(self, arrays: dict[str, np.ndarray], scalars: dict) -> None:
+        """Take the state `state()` returned (of a filter with this spec and config).
+
+        Raises:
+            ValueError: arrays that do not fit this filter (particle count, tiles) or
+                a generator of another kind.
+        """
+        for name in self._ARRAY_FIELDS:
+            a = np.asarray(arrays[name])
+            if a.shape != getattr(self, name).shape:
+                raise ValueError(f"filter state: {name} has shape {a.shape}, this filter {getattr(self, name).shape}")
+            setattr(self, name, a.astype(getattr(self, name).dtype))
+        if scalars["rng"].get("bit_generator") != type(self.rng.bit_generator).__name__:
+            raise ValueError(f"filter state: generator {scalars['rng'].get('bit_generator')!r}, "
+                             f"this filter {type(self.rng.bit_generator).__name__!r}")
+        # The motion model holds this same generator object: set its state in place.
+        self.rng.bit_generator.state = scalars["rng"]
+        for name in self._SCALAR_FIELDS:
+            setattr(self, name, type(getattr(self, name))(scalars[name]))
+        cap = max(int(scalars["tree_capacity"]), self._n_nodes)
+        self._node_parent = np.empty(cap, dtype=np.int64)
+        self._node_pose = np.empty((cap, 3))
+        self._node_reading = np.empty(cap, dtype=np.int64)
+        self._node_parent[: self._n_nodes] = arrays["node_parent"]
+        self._node_pose[: self._n_nodes] = arrays["node_pose"]
+        self._node_reading[: self._n_nodes] = arrays["node_reading"]
+        self._reading_t = RowBuffer()
+        for t in np.asarray(arrays["reading_t"], dtype=np.float64):
+            self._reading_t.append(t)
+        self._scan_odom = RowBuffer(3)
+        for row in np.asarray(arrays["scan_odom"], dtype=np.float64):
+            self._scan_odom.append(row)
+        self._odom_last = np.asarray(arrays["odom_last"], dtype=np.float64).copy() if "odom_last" in arrays else None
+        self._odom_processed = (np.asarray(arrays["odom_processed"], dtype=np.float64).copy()
+                                if "odom_processed" in arrays else None)
+        self._raw_last = (None if scalars["raw_last_t"] is None
+                          else (float(scalars["raw_last_t"]), np.asarray(arrays["raw_last_odom"], dtype=np.float64).copy()))
+        for k, v in scalars["recovery"].items():
+            setattr(self.recovery, k, int(v))
+        self.grids.load_state({k[len("grid."):]: v for k, v in arrays.items() if k.startswith("grid.")})
+
     # ---- results ------------------------------------------------------------------
     @property
     def best_particle(self) -> int:

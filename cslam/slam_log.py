@@ -10,6 +10,7 @@ composed with the odometry between the two (`cslam.trajectory.poses_at_readings`
 from __future__ import annotations
 
 import resource
+import sys
 import time
 from pathlib import Path
 
@@ -21,8 +22,8 @@ from cslam.trajectory import poses_at_readings
 
 
 def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: bool = True,
-               initial_pose=(0.0, 0.0, 0.0)) -> dict:
-    """Feed every reading to a new Rbpf.
+               initial_pose=(0.0, 0.0, 0.0), checkpoints=None, resume: bool = False) -> dict:
+    """Feed every reading to a new Rbpf (or one restored from a checkpoint).
 
     Args:
         readings: sequence with `.t`, `.ranges_m`, `.odom_pose`.
@@ -32,33 +33,59 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
         progress: tqdm bar on stderr.
         initial_pose: the filter's start pose in its map frame (a heading other
             than 0 turns the map's grid against the building).
+        checkpoints: a `cslam.checkpoint.Checkpoints`: the state is saved as it
+            goes (after a processed scan, every `every_s` seconds).
+        resume: start from the checkpoint if there is one (same result as a run
+            that never stopped).
     Returns:
-        dict with the filter (`rbpf`), `t` (N,), `poses` (N, 3) and timing figures.
+        dict with the filter (`rbpf`), `t` (N,), `poses` (N, 3), timing figures
+        (over all sessions of a resumed run) and `resumed_at_reading` (or None).
+    Raises:
+        InputError: a checkpoint that does not match this run (see `cslam.checkpoint`).
     """
     from cslam.progress import progress_bar
 
     if len(readings) == 0:
         raise ValueError("slam-log: the log holds no laser readings")
-    f = Rbpf(spec, config, np.random.default_rng(seed), initial_pose=initial_pose)
+    restored = checkpoints.load(spec, config) if (resume and checkpoints is not None) else None
+    if resume and restored is None:
+        print(f"slam-log: no checkpoint at {checkpoints.path}: starting from the first reading", file=sys.stderr)
+    if restored is None:
+        f, start, wall0, cpu0 = Rbpf(spec, config, np.random.default_rng(seed), initial_pose=initial_pose), 0, 0.0, 0.0
+    else:
+        f, done = restored
+        start, wall0, cpu0 = int(done["readings_done"]), float(done["wall_s"]), float(done["cpu_s"])
+        print(f"slam-log: resuming from {checkpoints.path} at reading {start} of {len(readings)}", file=sys.stderr)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    for r in progress_bar(readings, desc="slam", unit="scan", enabled=progress, mininterval_s=1.0):
-        f.update(r.odom_pose, r.ranges_m, r.t)
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - c0
-    idx, _, poses_k = f.trajectory_of(f.best_particle)
-    # the odometry the filter used (lag-corrected), so unprocessed readings
-    # extrapolate along the same odometry as the processed ones
-    odom = f.scan_odometry()
-    t = f.reading_times()
-    poses = poses_at_readings(odom, idx, poses_k, t)
+    todo = range(start, len(readings))
+    for i in progress_bar(todo, desc="slam", unit="scan", enabled=progress, mininterval_s=1.0):
+        r = readings[i]
+        processed = f.update(r.odom_pose, r.ranges_m, r.t)
+        if processed and checkpoints is not None and checkpoints.due():
+            checkpoints.save(f, {"readings_done": i + 1, "wall_s": wall0 + time.perf_counter() - t0,
+                                 "cpu_s": cpu0 + time.process_time() - c0})
+    wall = wall0 + time.perf_counter() - t0
+    cpu = cpu0 + time.process_time() - c0
+    t, poses = filter_trajectory(f)
     return {
         "rbpf": f,
         "t": t,
         "poses": poses,
         "wall_s": wall,
         "cpu_s": cpu,
+        "resumed_at_reading": None if restored is None else start,
     }
+
+
+def filter_trajectory(f: Rbpf) -> tuple[np.ndarray, np.ndarray]:
+    """(t, poses) of every reading fed so far, from the best particle (see module docstring)."""
+    idx, _, poses_k = f.trajectory_of(f.best_particle)
+    # the odometry the filter used (lag-corrected), so unprocessed readings
+    # extrapolate along the same odometry as the processed ones
+    odom = f.scan_odometry()
+    t = f.reading_times()
+    return t, poses_at_readings(odom, idx, poses_k, t)
 
 
 def recovery_counts(f: Rbpf) -> dict[str, int]:

@@ -1,0 +1,156 @@
+"""Checkpoints of a long filter run, so that a run that stops resumes where it was.
+
+A checkpoint is the whole filter state (`Rbpf.state`: particles, weights, the
+tiles of every map, the trajectory tree, the generator) plus how far into the
+input the run got, in one `.npz` written atomically (temporary file, then
+rename), so a crash while saving leaves the previous checkpoint intact. A run
+resumed from it gives the same result, bit for bit, as one that never stopped.
+
+Why not pickle: loading a pickle runs code from the file. Here the arrays are
+read with `allow_pickle=False` and the scalars from a JSON header, so a
+checkpoint can hold nothing but numbers.
+
+What a checkpoint must match to be resumed (`identity`): the input (a digest of
+its readings), the configuration, the seed and the format version; anything
+else is refused with an error naming the field, never silently mixed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import zipfile
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from cslam.config import SlamConfig
+from cslam.errors import InputError
+from cslam.rbpf import Rbpf
+from cslam.scan import ScanSpec
+
+FORMAT = 1
+MAX_COST_SHARE = 0.05  # of wall time spent saving, at most (see `Checkpoints.due`)
+_DIGEST_STRIDE = 64  # readings whose ranges enter the input digest (every time and odometry pose does)
+
+
+def readings_digest(readings: Sequence) -> str:
+    """A digest that tells two inputs apart: every reading's time and odometry,
+    and the ranges of every 64th (hashing all ranges of a long bag would cost
+    seconds for no real gain)."""
+    h = hashlib.sha1()
+    h.update(np.int64(len(readings)).tobytes())
+    h.update(np.array([r.t for r in readings], dtype=np.float64).tobytes())
+    h.update(np.array([r.odom_pose for r in readings], dtype=np.float64).reshape(-1).tobytes())
+    for r in readings[::_DIGEST_STRIDE]:
+        h.update(np.asarray(r.ranges_m, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def save(path: Path, f: Rbpf, identity: dict, progress: dict) -> None:
+    """Write the filter's state and `progress` (readings done, time spent) atomically.
+
+    Args:
+        path: the checkpoint file (`.npz`).
+        f: the filter, between two updates.
+        identity: what a resume must match (see module docstring).
+        progress: JSON-able counters of the run, e.g. {"readings_done": k}.
+    """
+    path = Path(path)
+    arrays, scalars = f.state()
+    header = {"format": FORMAT, "identity": identity, "progress": progress, "filter": scalars}
+    arrays["header_json"] = np.array(json.dumps(header))
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+    os.replace(tmp, path)
+
+
+def load(path: Path, spec: ScanSpec, config: SlamConfig, identity: dict) -> tuple[Rbpf, dict]:
+    """A filter restored from `path`, and the progress saved with it.
+
+    Raises:
+        InputError: the file is unreadable or truncated, of another format, or made
+            for another input, configuration or seed (the message names the field).
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        header = json.loads(str(arrays.pop("header_json")))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{path}: not a readable checkpoint ({exc}); delete it to start afresh") from None
+    if header.get("format") != FORMAT:
+        raise InputError(f"{path}: checkpoint format {header.get('format')!r}, this version reads {FORMAT}")
+    saved = header.get("identity", {})
+    for key in sorted(set(identity) | set(saved)):
+        if saved.get(key) != identity.get(key):
+            raise InputError(f"{path}: checkpoint made with another {key} than this run "
+                             f"({_short(saved.get(key))} vs {_short(identity.get(key))}); "
+                             f"delete it or run without --resume")
+    f = Rbpf(spec, config, np.random.default_rng(0))
+    try:
+        f.load_state(arrays, header["filter"])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputError(f"{path}: checkpoint does not fit this filter ({exc})") from None
+    return f, header.get("progress", {})
+
+
+def _short(value) -> str:
+    text = json.dumps(value, sort_keys=True, default=str)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class Checkpoints:
+    """When a run saves, and where.
+
+    Args:
+        path: the checkpoint file.
+        every_s: wall seconds between checkpoints, at least (see `due`); 0 saves
+            after every processed scan.
+        identity: what a resume must match.
+        on_save: called after each save with (filter, progress dict), e.g. to
+            write the map and trajectory so far.
+    """
+
+    def __init__(self, path: Path, every_s: float, identity: dict,
+                 on_save: Callable[[Rbpf, dict], None] | None = None) -> None:
+        if not every_s >= 0:
+            raise InputError(f"--checkpoint-every: must be >= 0 seconds, got {every_s}")
+        self.path = Path(path)
+        self.every_s = float(every_s)
+        self.identity = identity
+        self.on_save = on_save
+        self.n_saved = 0
+        self._last = time.perf_counter()
+        self._last_cost_s = 0.0
+
+    def due(self) -> bool:
+        """Whether to save now: `every_s` has passed, and (for `every_s` > 0) at
+        least `1 / MAX_COST_SHARE` times the last save's own duration, so that
+        saving a large filter (600 particles: 0.6 GB, about 6 s here) takes at
+        most that share of the run."""
+        since = time.perf_counter() - self._last
+        return since >= self.every_s and (self.every_s == 0 or since >= self._last_cost_s / MAX_COST_SHARE)
+
+    def save(self, f: Rbpf, progress: dict) -> None:
+        t0 = time.perf_counter()
+        save(self.path, f, self.identity, progress)
+        self.n_saved += 1
+        if self.on_save is not None:
+            self.on_save(f, progress)
+        self._last = time.perf_counter()
+        self._last_cost_s = self._last - t0
+
+    def load(self, spec: ScanSpec, config: SlamConfig) -> tuple[Rbpf, dict] | None:
+        """The saved filter and progress, or None when there is no checkpoint."""
+        if not self.path.exists():
+            return None
+        return load(self.path, spec, config, self.identity)
+
+    def remove(self) -> None:
+        """Drop the checkpoint (the run finished: its outputs are complete)."""
+        self.path.unlink(missing_ok=True)
