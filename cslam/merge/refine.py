@@ -16,7 +16,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from cslam.merge import transform as tf
 
 
 @numba.njit(cache=True)
@@ -90,6 +89,64 @@ def _normal_equations(src, dst, normal):  # pragma: no cover - compiled
     return ata, atb, c
 
 
+@numba.njit(cache=True)
+def _icp_pass(t0, pts_b, nb_all, index_a, pts_a, na, ox, oy, res, iters, gate_first, gate_last):  # pragma: no cover - compiled
+    """One pass of the shrinking-gate ICP (`IcpRefiner._one_pass`), all of it
+    compiled: per iteration the Python version spent more in small numpy calls
+    (moving the points, gathering rows, composing) than in the matching itself.
+    Returns (t, fraction matched in the last iteration that matched)."""
+    t = t0.copy()
+    n = pts_b.shape[0]
+    frac = 0.0
+    moved = np.empty((n, 2))
+    nb = np.empty((n, 2))
+    for k in range(iters):
+        gate = res * (gate_first + (gate_last - gate_first) * min(1.0, k / max(1, iters // 2)))
+        c, s = np.cos(t[2]), np.sin(t[2])
+        for i in range(n):
+            x, y = pts_b[i, 0], pts_b[i, 1]
+            moved[i, 0] = x * c - y * s + t[0]
+            moved[i, 1] = x * s + y * c + t[1]
+            bx, by = nb_all[i, 0], nb_all[i, 1]
+            nb[i, 0] = bx * c - by * s
+            nb[i, 1] = bx * s + by * c
+        j = _nearest_compatible(moved, nb, gate, index_a, pts_a, na, ox, oy, res)
+        m = 0
+        for i in range(n):
+            if j[i] >= 0:
+                m += 1
+        if m < 6:
+            break
+        frac = m / n
+        src = np.empty((m, 2))
+        dst = np.empty((m, 2))
+        nrm = np.empty((m, 2))
+        r = 0
+        for i in range(n):
+            if j[i] >= 0:
+                src[r, 0], src[r, 1] = moved[i, 0], moved[i, 1]
+                dst[r, 0], dst[r, 1] = pts_a[j[i], 0], pts_a[j[i], 1]
+                nrm[r, 0], nrm[r, 1] = na[j[i], 0], na[j[i], 1]
+                r += 1
+        ata, atb, cen = _normal_equations(src, dst, nrm)
+        for a in range(3):
+            ata[a, a] += 1e-9
+        x = np.linalg.solve(ata, atb)
+        # the step rotates about the points' centroid
+        cs, sn = np.cos(x[2]), np.sin(x[2])
+        sx = cen[0] + x[0] - (cs * cen[0] - sn * cen[1])
+        sy = cen[1] + x[1] - (sn * cen[0] + cs * cen[1])
+        # t = step o t
+        tx = cs * t[0] - sn * t[1] + sx
+        ty = sn * t[0] + cs * t[1] + sy
+        t[0], t[1] = tx, ty
+        t[2] = (x[2] + t[2] + np.pi) % (2.0 * np.pi) - np.pi
+        if abs(x[2]) < 1e-6 and np.hypot(sx, sy) < 1e-4 * res and k > iters // 2:
+            break
+    t[2] = (t[2] + np.pi) % (2.0 * np.pi) - np.pi
+    return t, frac
+
+
 def surface_normals(occ: np.ndarray, free: np.ndarray, sigma_cells: float = 1.5) -> np.ndarray:
     """Per occupied cell (in np.nonzero order), the unit direction towards the
     free space it was seen from; (0, 0) where both sides or none are free."""
@@ -145,33 +202,12 @@ class IcpRefiner:
             t, frac = self._one_pass(t, iters, gate_cells, stride)
         return t, frac
 
-    def _match(self, moved: np.ndarray, nb: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
-        """Rows of `moved` with a compatible A point within `gate`, and that point's index."""
-        j = _nearest_compatible(np.ascontiguousarray(moved), np.ascontiguousarray(nb), float(gate), self._index_a, self._pts_a, self._na, self._origin[0], self._origin[1], self._res)
-        rows = np.nonzero(j >= 0)[0]
-        return rows, j[rows]
-
     def _one_pass(self, t0: np.ndarray, iters: int, gate_cells: tuple[float, float], stride: int = 1) -> tuple[np.ndarray, float]:
         t = np.asarray(t0, dtype=np.float64).copy()
-        pts_b, nb_all = self._pts_b[::stride], self._nb[::stride]
-        if len(self._pts_a) == 0 or len(pts_b) < 3:
+        if len(self._pts_a) == 0 or len(self._pts_b[::stride]) < 3:
             return t, 0.0
-        frac = 0.0
-        for k in range(iters):
-            gate = self._res * (gate_cells[0] + (gate_cells[1] - gate_cells[0]) * min(1.0, k / max(1, iters // 2)))
-            moved = tf.apply(t, pts_b)
-            nb = nb_all @ tf.rot(t[2]).T
-            rows, j = self._match(moved, nb, gate)
-            if len(rows) < 6:
-                break
-            frac = len(rows) / len(moved)
-            ata, atb, c = _normal_equations(moved[rows], self._pts_a[j], self._na[j])
-            x = np.linalg.solve(ata + np.eye(3) * 1e-9, atb)
-            # the step rotates about the points' centroid c
-            step_xy = c + x[:2] - tf.rot(x[2]) @ c
-            step = np.array([step_xy[0], step_xy[1], x[2]])
-            t = tf.compose(step, t)
-            if abs(step[2]) < 1e-6 and np.hypot(step[0], step[1]) < 1e-4 * self._res and k > iters // 2:
-                break
-        t[2] = float(tf.wrap_angle(t[2]))
-        return t, frac
+        pts_b = np.ascontiguousarray(self._pts_b[::stride], dtype=np.float64)
+        nb = np.ascontiguousarray(self._nb[::stride], dtype=np.float64)
+        t, frac = _icp_pass(t, pts_b, nb, self._index_a, self._pts_a, self._na, self._origin[0], self._origin[1],
+                            float(self._res), int(iters), float(gate_cells[0]), float(gate_cells[1]))
+        return t, float(frac)
