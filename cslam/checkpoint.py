@@ -86,6 +86,7 @@ def load(path: Path, spec: ScanSpec, config: SlamConfig, identity: dict) -> tupl
     if header.get("format") != FORMAT:
         raise InputError(f"{path}: checkpoint format {header.get('format')!r}, this version reads {FORMAT}")
     saved = header.get("identity", {})
+    identity = json.loads(json.dumps(identity))  # as saved: tuples become lists
     for key in sorted(set(identity) | set(saved)):
         if saved.get(key) != identity.get(key):
             raise InputError(f"{path}: checkpoint made with another {key} than this run "

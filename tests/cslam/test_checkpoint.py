@@ -75,6 +75,9 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
     f = Rbpf(spec, cfg, np.random.default_rng(0), initial_pose=odom[0])
     f.update(odom[0], ranges[0], t[0])
     path = tmp_path / "checkpoint.npz"
+    checkpoint.save(path, f, {"input": "abc", "seed": 0, "window": (1.5, 2.0)}, {"readings_done": 1})
+    # the same identity resumes, though JSON made its tuple a list
+    assert checkpoint.load(path, spec, cfg, {"input": "abc", "seed": 0, "window": (1.5, 2.0)})[1]["readings_done"] == 1
     checkpoint.save(path, f, {"input": "abc", "seed": 0}, {"readings_done": 1})
     with pytest.raises(InputError, match="another seed"):
         checkpoint.load(path, spec, cfg, {"input": "abc", "seed": 1})
