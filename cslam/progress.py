@@ -41,7 +41,7 @@ def is_terminal(stream: TextIO) -> bool:
 
 def progress_bar(iterable: Iterable | None = None, *, total: int | None = None, desc: str = "",
                  unit: str = "it", enabled: bool = True, stream: TextIO | None = None,
-                 mininterval_s: float = 0.5) -> Any:
+                 mininterval_s: float = 0.5, initial: int = 0) -> Any:
     """A tqdm bar on `stream` (default stderr): in place on a terminal, a line per LOG_INTERVAL_S otherwise.
 
     Args:
@@ -51,6 +51,7 @@ def progress_bar(iterable: Iterable | None = None, *, total: int | None = None, 
         enabled: False gives a bar that prints nothing.
         stream: where to write; default sys.stderr.
         mininterval_s: redraw interval on a terminal.
+        initial: steps already done (a resumed run: the bar starts there).
     Returns:
         The tqdm object (use `.update`, `.set_postfix`, `.close` or iterate it).
     """
@@ -59,7 +60,7 @@ def progress_bar(iterable: Iterable | None = None, *, total: int | None = None, 
     out = sys.stderr if stream is None else stream
     if is_terminal(out):
         return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not enabled, leave=False,
-                    dynamic_ncols=True, mininterval=mininterval_s, file=out)
-    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not enabled, leave=True,
+                    dynamic_ncols=True, mininterval=mininterval_s, file=out, initial=initial)
+    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not enabled, leave=True, initial=initial,
                 ncols=100, ascii=True, mininterval=LOG_INTERVAL_S, maxinterval=LOG_INTERVAL_S,
                 file=_LineStream(out))

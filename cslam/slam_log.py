@@ -59,7 +59,8 @@ def run_filter(readings, spec, config: SlamConfig, *, seed: int = 0, progress: b
     t0 = time.perf_counter()
     c0 = time.process_time()
     todo = range(start, len(readings))
-    for i in progress_bar(todo, desc="slam", unit="scan", enabled=progress, mininterval_s=1.0):
+    for i in progress_bar(todo, total=len(readings), initial=start, desc="slam", unit="scan", enabled=progress,
+                          mininterval_s=1.0):
         r = readings[i]
         processed = f.update(r.odom_pose, r.ranges_m, r.t)
         if processed and checkpoints is not None and checkpoints.due():

@@ -57,3 +57,13 @@ def test_disabled_bar_prints_nothing():
 def test_wraps_an_iterable():
     out = io.StringIO()
     assert list(progress_bar(range(4), desc="it", stream=out)) == [0, 1, 2, 3]
+
+
+def test_a_resumed_job_starts_its_bar_where_it_was(monkeypatch):
+    monkeypatch.setattr(progress, "LOG_INTERVAL_S", 0.0)
+    out = io.StringIO()
+    for _ in progress_bar(range(7, 10), total=10, initial=7, desc="slam", stream=out):
+        pass
+    lines = out.getvalue().splitlines()
+    assert lines[0].startswith("slam:") and "7/10" in lines[0]
+    assert "10/10" in lines[-1]
