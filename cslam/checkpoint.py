@@ -32,7 +32,7 @@ from cslam.errors import InputError
 from cslam.rbpf import Rbpf
 from cslam.scan import ScanSpec
 
-FORMAT = 1
+FORMAT = 2  # 2: map tiles channel-first ([K, 4, T, T])
 MAX_COST_SHARE = 0.05  # of wall time spent saving, at most (see `Checkpoints.due`)
 _DIGEST_STRIDE = 64  # readings whose ranges enter the input digest (every time and odometry pose does)
 

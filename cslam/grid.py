@@ -6,8 +6,15 @@ a cell's occupancy is hits / visits and its "mean hit" is a sub-cell point the
 scan matcher measures distances to. Unknown cells have visits == 0.
 
 Storage (why: 600 particles must fit and resampling must not copy maps):
-- `pool`: float32 [K, T, T, 4]: K tiles of T x T cells, channels (last, so one
-  cell is one cache line) hits, visits, and the sums of the hit offsets (x, y) from the cell centre.
+- `pool`: float32 [K, 4, T, T]: K tiles of T x T cells in four planes: hits,
+  visits, and the sums of the hit offsets (x, y) from the cell centre. Planes,
+  not a cell's four numbers side by side, because tracing a ray through free
+  space touches only the visits plane, and each particle's tiles come from
+  memory, not cache (600 particles: ~125 MB a scan): 16 cells' visits share a
+  64-byte line instead of 4. Measured at 600 particles (same poses and weights,
+  bit for bit): integration 0.74-0.81 of its time on one thread, its writing
+  pass 0.58 on two; the matcher unchanged (it reads hits and sums only of the
+  few usable cells, from cache). BENCHMARKS.md, "Map tiles in planes".
 - `tables`: int32 [N, nty, ntx]: for particle p, the pool index of each tile of its
   map, or -1 where it has none (never observed).
 - `refcount`: int32 [K]: how many table entries point at each tile.
@@ -54,13 +61,13 @@ def cell_bits(pool: np.ndarray) -> np.ndarray:
     """The OCC / BLK bits (int64 [K, T, 2, W]) of every cell of a pool of counts, from scratch.
 
     Args:
-        pool: float32 [K, T, T, 4] tiles of counts.
+        pool: float32 [K, 4, T, T] tiles of counts.
     Returns:
         What `TiledGrids.bits` holds for that pool (the integration keeps it so cell by cell).
     """
-    k, t = pool.shape[0], pool.shape[1]
-    v = pool[..., VISITS].astype(np.float64)
-    h = pool[..., HITS].astype(np.float64)
+    k, t = pool.shape[0], pool.shape[2]
+    v = pool[:, VISITS].astype(np.float64)
+    h = pool[:, HITS].astype(np.float64)
     planes = np.stack([(v > 0) & (h > FULLNESS * v), (v > 0) & (h >= FULLNESS * v)], axis=2)  # [K, T, 2, T]
     n_w = words_per_row(t)
     padded = np.zeros((k, t, 2, 64 * n_w), dtype=np.uint64)
@@ -73,8 +80,8 @@ def cell_bits(pool: np.ndarray) -> np.ndarray:
 @njit(cache=True, inline="always")
 def _set_bits(pool, bits, k, y, x):
     """Recompute the OCC / BLK bits of cell (y, x) of tile k from its counts."""
-    v = pool[k, y, x, VISITS]
-    h = pool[k, y, x, HITS]
+    v = pool[k, VISITS, y, x]
+    h = pool[k, HITS, y, x]
     w = x >> 6
     b = np.int64(1) << (x & 63)
     # Same expressions as the matcher's cell tests (counts are whole numbers, so exact).
@@ -195,7 +202,7 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
                 last_t = t_id
             cy = y & mask
             cx = x & mask
-            pool[k, cy, cx, VISITS] += 1.0
+            pool[k, VISITS, cy, cx] += 1.0
             # One more visit, no hit: the bits can only clear, and only a set BLK
             # bit (BLK includes OCC) can change.
             if (bits[k, cy, BLK, cx >> 6] >> (cx & 63)) & 1:
@@ -211,10 +218,10 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
             k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y1 >> shift, x1 >> shift)
             cy = y1 & mask
             cx = x1 & mask
-            pool[k, cy, cx, HITS] += 1.0
-            pool[k, cy, cx, VISITS] += 1.0
-            pool[k, cy, cx, SUMX] += ex[b] - (ox + (x1 + 0.5) * res)
-            pool[k, cy, cx, SUMY] += ey[b] - (oy + (y1 + 0.5) * res)
+            pool[k, HITS, cy, cx] += 1.0
+            pool[k, VISITS, cy, cx] += 1.0
+            pool[k, SUMX, cy, cx] += ex[b] - (ox + (x1 + 0.5) * res)
+            pool[k, SUMY, cy, cx] += ey[b] - (oy + (y1 + 0.5) * res)
             _set_bits(pool, bits, k, cy, cx)
     return n_free
 
@@ -408,7 +415,7 @@ class TiledGrids:
         self.origin = np.array([centre_xy[0] - n_t * tile_m / 2, centre_xy[1] - n_t * tile_m / 2])
         self.tables = np.full((n_particles, n_t, n_t), -1, dtype=np.int32)
         k0 = 64
-        self.pool = np.zeros((k0, self.tile, self.tile, 4), dtype=np.float32)
+        self.pool = np.zeros((k0, 4, self.tile, self.tile), dtype=np.float32)
         self.bits = np.zeros((k0, self.tile, 2, words_per_row(self.tile)), dtype=np.int64)
         self.refcount = np.zeros(k0, dtype=np.int32)
         self.free_stack = np.arange(k0 - 1, -1, -1, dtype=np.int32)
@@ -536,7 +543,7 @@ class TiledGrids:
         t = self.tile
         tab = self.tables[p]
         for ty, tx in zip(*np.nonzero(tab >= 0)):
-            out[:, ty * t : (ty + 1) * t, tx * t : (tx + 1) * t] = np.moveaxis(self.pool[tab[ty, tx]], -1, 0)
+            out[:, ty * t : (ty + 1) * t, tx * t : (tx + 1) * t] = self.pool[tab[ty, tx]]
         return out
 
     def occupancy(self, p: int) -> np.ndarray:

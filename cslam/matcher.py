@@ -84,9 +84,9 @@ FLOOR_SHIFT_I = 1048576
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy):
     """Squared distance from (phx, phy) to the mean hit of cell (iy, ix) of tile k (fast-path arithmetic)."""
-    ih = 1.0 / pool[k, iy, ix, HITS]
-    mx = bx + ix * res + pool[k, iy, ix, SUMX] * ih
-    my = by + iy * res + pool[k, iy, ix, SUMY] * ih
+    ih = 1.0 / pool[k, HITS, iy, ix]
+    mx = bx + ix * res + pool[k, SUMX, iy, ix] * ih
+    my = by + iy * res + pool[k, SUMY, iy, ix] * ih
     return (phx - mx) * (phx - mx) + (phy - my) * (phy - my)
 
 
@@ -137,17 +137,17 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
         # Window across a word of the bits (tiles over 64 cells only): cell by cell.
         for iy in range(ly - kernel, ly + kernel + 1):
             for ix in range(lx - kernel, lx + kernel + 1):
-                v = pool[k, iy, ix, VISITS]
-                h = pool[k, iy, ix, HITS]
+                v = pool[k, VISITS, iy, ix]
+                h = pool[k, HITS, iy, ix]
                 if v <= 0.0 or h <= FULLNESS * v:
                     continue
                 if free_mask != 0:
-                    fv = pool[k, iy + ify, ix + ifx, VISITS]
-                    if fv > 0.0 and pool[k, iy + ify, ix + ifx, HITS] >= FULLNESS * fv:
+                    fv = pool[k, VISITS, iy + ify, ix + ifx]
+                    if fv > 0.0 and pool[k, HITS, iy + ify, ix + ifx] >= FULLNESS * fv:
                         continue
                 ih = 1.0 / h
-                mx = bx + ix * res + pool[k, iy, ix, SUMX] * ih
-                my = by + iy * res + pool[k, iy, ix, SUMY] * ih
+                mx = bx + ix * res + pool[k, SUMX, iy, ix] * ih
+                my = by + iy * res + pool[k, SUMY, iy, ix] * ih
                 d2 = (phx - mx) * (phx - mx) + (phy - my) * (phy - my)
                 if d2 < best:
                     best = d2
@@ -167,19 +167,19 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 continue
             iy = cy & mask
             ix = cx & mask
-            v = pool[k, iy, ix, VISITS]
-            h = pool[k, iy, ix, HITS]
+            v = pool[k, VISITS, iy, ix]
+            h = pool[k, HITS, iy, ix]
             if v <= 0.0 or h <= FULLNESS * v:
                 continue
             fx = cx + ifx
             fy = cy + ify
             kf = tile_of(table, shift, fx, fy) if free_mask != 0 else -1
             if kf >= 0:
-                fv = pool[kf, fy & mask, fx & mask, VISITS]
-                if fv > 0.0 and pool[kf, fy & mask, fx & mask, HITS] >= FULLNESS * fv:
+                fv = pool[kf, VISITS, fy & mask, fx & mask]
+                if fv > 0.0 and pool[kf, HITS, fy & mask, fx & mask] >= FULLNESS * fv:
                     continue
-            mx = ox + (cx + 0.5) * res + pool[k, iy, ix, SUMX] / h
-            my = oy + (cy + 0.5) * res + pool[k, iy, ix, SUMY] / h
+            mx = ox + (cx + 0.5) * res + pool[k, SUMX, iy, ix] / h
+            my = oy + (cy + 0.5) * res + pool[k, SUMY, iy, ix] / h
             d2 = (phx - mx) ** 2 + (phy - my) ** 2
             if d2 < best:
                 best = d2

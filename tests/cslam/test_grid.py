@@ -106,15 +106,15 @@ def test_copy_maps_shares_tiles_without_copying():
 
 def test_cell_bits_follow_gmapping_fullness_at_the_boundary():
     # OCC: hits > 0.1 visits; BLK: hits >= 0.1 visits; unknown cells neither.
-    pool = np.zeros((1, 64, 64, 4), dtype=np.float32)
+    pool = np.zeros((1, 4, 64, 64), dtype=np.float32)
     for x, (h, v) in {0: (1, 10), 1: (2, 10), 2: (0, 5), 3: (0, 0), 63: (3, 3)}.items():
-        pool[0, 7, x, HITS], pool[0, 7, x, VISITS] = h, v
+        pool[0, HITS, 7, x], pool[0, VISITS, 7, x] = h, v
     bits = cell_bits(pool)
     assert bits.shape == (1, 64, 2, 1)
     occ, blk = int(bits[0, 7, OCC, 0]), int(bits[0, 7, BLK, 0])
     assert occ == 0b10 - (1 << 63) and blk == 0b11 - (1 << 63)  # bit 63 is the sign bit of int64
     assert not bits[0, :7].any() and not bits[0, 8:].any()
-    wide = cell_bits(np.zeros((2, 128, 128, 4), dtype=np.float32))
+    wide = cell_bits(np.zeros((2, 4, 128, 128), dtype=np.float32))
     assert wide.shape == (2, 128, 2, 2)  # two 64-bit words per row
 
 
@@ -162,4 +162,4 @@ def test_parallel_integration_gives_the_same_maps_and_tiles(monkeypatch, chunk_e
     assert a.n_free == b.n_free and np.array_equal(a.free_stack[: a.n_free], b.free_stack[: b.n_free])
     used = np.unique(a.tables[a.tables >= 0])
     assert np.array_equal(a.pool[used], b.pool[used]) and np.array_equal(a.bits[used], b.bits[used])
-    assert a.pool[used, :, :, HITS].sum() > 100
+    assert a.pool[used, HITS].sum() > 100
