@@ -17,7 +17,6 @@ import numba
 import numpy as np
 
 
-
 @numba.njit(cache=True)
 def _nearest_compatible(moved, nb, gate, index_a, pts_a, na, ox, oy, res):  # pragma: no cover - compiled
     """Per row of `moved`, the index of the nearest occupied cell of A within
