@@ -86,6 +86,16 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
     # a config with other particles, passed with a matching identity: the arrays do not fit
     with pytest.raises(InputError, match="does not fit"):
         checkpoint.load(path, spec, cfg.with_particles(6), {"input": "abc", "seed": 0})
+    # a checkpoint of an older format (format 1: the tiles' counts side by side) is refused by name
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    header = json.loads(str(arrays["header_json"]))
+    header["format"] = 1
+    arrays["header_json"] = np.array(json.dumps(header))
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    with pytest.raises(InputError, match="checkpoint format 1, this version reads 2"):
+        checkpoint.load(old, spec, cfg, {"input": "abc", "seed": 0})
     # a truncated file (a crash while copying it, a full disk) names the file
     path.write_bytes(path.read_bytes()[:1000])
     with pytest.raises(InputError, match="checkpoint.npz: not a readable checkpoint"):
