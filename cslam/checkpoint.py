@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 import zipfile
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 
 from cslam.config import SlamConfig
 from cslam.errors import InputError
+from cslam.io.atomic import atomic_file
 from cslam.rbpf import Rbpf
 from cslam.scan import ScanSpec
 
@@ -63,10 +63,8 @@ def save(path: Path, f: Rbpf, identity: dict, progress: dict) -> None:
     arrays, scalars = f.state()
     header = {"format": FORMAT, "identity": identity, "progress": progress, "filter": scalars}
     arrays["header_json"] = np.array(json.dumps(header))
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
+    with atomic_file(path, "wb") as fh:
         np.savez(fh, **arrays)
-    os.replace(tmp, path)
 
 
 def load(path: Path, spec: ScanSpec, config: SlamConfig, identity: dict) -> tuple[Rbpf, dict]:

@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from cslam.errors import InputError
+from cslam.io.atomic import atomic_write
 
 KEY_COLUMNS = ["world", "robots", "particles", "ann", "seed"]
 TIMING_COLUMNS = ["wall_s"]
@@ -405,9 +406,7 @@ def _check_setup(out: Path, cfg: SweepConfig, runner: Runner) -> None:
                 f"{out}/results.csv was made with other run options or runner ({previous}); "
                 f"this sweep has {encoded}: use another --out, or delete the results to start again"
             )
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(encoded, sort_keys=True, indent=2) + "\n")
-    os.replace(tmp, path)
+    atomic_write(path, (json.dumps(encoded, sort_keys=True, indent=2) + "\n").encode("utf-8"))
 
 
 def _repair_tail(path: Path) -> None:

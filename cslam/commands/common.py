@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -30,13 +29,12 @@ def safe_child(out: Path, name: str) -> Path:
 
 
 def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (temp file + rename), so a crash never leaves half a file."""
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
+    """Write JSON whole or not at all (`cslam.io.atomic`), so a crash never leaves half a file."""
+    from cslam.io.atomic import atomic_file
+
+    with atomic_file(path) as f:
         json.dump(data, f, indent=2, sort_keys=False, default=_to_builtin)
         f.write("\n")
-    os.replace(tmp, path)
 
 
 def _to_builtin(obj: Any) -> Any:

@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from cslam.errors import InputError
+from cslam.io.atomic import atomic_write
 from cslam.maps import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap
 
 # Log-odds given to cells of a trinary map: p = 0.9 / 0.1. Strong enough to be
@@ -87,7 +87,7 @@ def save_map(
         img[~known] = 205
     img = img[::-1]  # PGM stores the top row first; our row 0 is the bottom
     header = f"P5\n# CREATOR: cslam.io.mapserver {grid.resolution_m:.6f} m/pix\n{img.shape[1]} {img.shape[0]}\n255\n"
-    _atomic_write(pgm_path, header.encode("ascii") + np.ascontiguousarray(img).tobytes())
+    atomic_write(pgm_path, header.encode("ascii") + np.ascontiguousarray(img).tobytes())
 
     meta = {
         "image": pgm_path.name,
@@ -98,7 +98,7 @@ def save_map(
         "occupied_thresh": float(occupied_thresh),
         "free_thresh": float(free_thresh),
     }
-    _atomic_write(yaml_path, yaml.safe_dump(meta, sort_keys=False).encode("utf-8"))
+    atomic_write(yaml_path, yaml.safe_dump(meta, sort_keys=False).encode("utf-8"))
     return yaml_path
 
 
@@ -262,20 +262,3 @@ def _read_pgm(path: Path) -> np.ndarray:
     if values.min(initial=0) < 0:
         raise InputError(f"{path}: corrupt PGM: negative pixel value {int(values.min())}")
     return values.reshape(height, width).astype(np.float64) / float(maxval)
-
-
-def _atomic_write(path: Path, payload: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp makes 0600; a map is an ordinary, shareable file
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise

@@ -8,12 +8,12 @@ read too.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from cslam.errors import InputError
+from cslam.io.atomic import atomic_file
 from cslam.io.table import read_rows
 
 
@@ -37,14 +37,10 @@ def write_tum(path: str | Path, t: np.ndarray, poses: np.ndarray) -> None:
     half = 0.5 * poses[:, 2]
     zeros = np.zeros_like(half)
     table = np.column_stack([t, poses[:, 0], poses[:, 1], zeros, zeros, zeros, np.sin(half), np.cos(half)])
-    # temp file + rename: a run killed while writing (a checkpoint of `slam-log`)
-    # leaves the previous trajectory whole, never half of one
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
+    # whole or not at all: `slam-log` rewrites it at every checkpoint
+    with atomic_file(path) as f:
         f.write("# timestamp tx ty tz qx qy qz qw\n")
         np.savetxt(f, table, fmt=["%.6f"] + ["%.9f"] * 7)
-    os.replace(tmp, path)
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

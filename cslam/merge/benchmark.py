@@ -548,6 +548,7 @@ def _cached_run(cache_dir, world: str, seed: int, robots: int, steps: int, every
     Always read back from the files, so a fresh and a cached run score the same."""
     from pathlib import Path
 
+    from cslam.io.atomic import atomic_write
     from cslam.io.mapserver import load_map, save_map
 
     # the key names every setting that changes the maps; after a change to the
@@ -568,9 +569,7 @@ def _cached_run(cache_dir, world: str, seed: int, robots: int, steps: int, every
                 entries.append({"t_s": t, "agent": agent, "map": f"{stem}.yaml"})
         meta = {"world": world, "seed": seed, "robots": robots, "steps": steps, "particles": particles,
                 "start_pose_world": {a: [float(v) for v in p] for a, p in starts.items()}, "maps": entries}
-        tmp = index.with_suffix(".tmp")
-        tmp.write_text(json.dumps(meta, indent=1))
-        tmp.replace(index)  # written last: a run cut short is simulated again
+        atomic_write(index, json.dumps(meta, indent=1).encode("utf-8"))  # written last: a run cut short is simulated again
     meta = json.loads(index.read_text())
     out: dict[float, dict[str, OccupancyMap]] = {}
     for e in meta["maps"]:
