@@ -117,10 +117,6 @@ class ContradictionCheck:
         (j1, s1), (j2, s2) = self._one_way(b, a, t), self._one_way(a, b, tf.invert(t))
         return Contradicted(max(j1, j2), max(s1, s2))
 
-    def largest_m(self, t: np.ndarray) -> float:
-        """The joined size of `measure(t)` (m of surface)."""
-        return self.measure(t).joined_m
-
     def _one_way(self, src: _Side, dst: _Side, t: np.ndarray) -> tuple[float, float]:
         """Largest cluster (joined, solid) of `src`'s walls moved by `t` into `dst`'s far free space."""
         if src.occ_pts.shape[0] == 0:

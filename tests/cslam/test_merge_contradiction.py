@@ -35,7 +35,7 @@ def _room(box_at: tuple[int, int] | None = None) -> OccupancyMap:
 
 def test_identical_maps_contradict_nowhere():
     check = contradiction.ContradictionCheck(_room(), _room())
-    assert check.largest_m(np.zeros(3)) == 0.0
+    assert check.measure(np.zeros(3)).joined_m == 0.0
 
 
 @pytest.mark.parametrize("b_has_box", [True, False])
@@ -44,7 +44,7 @@ def test_a_box_in_the_others_free_space_is_measured_either_way(b_has_box):
     # cells stand where the other map saw free floor (0.05 m each)
     with_box, without = _room(box_at=(40, 50)), _room()
     a, b = (without, with_box) if b_has_box else (with_box, without)
-    got = contradiction.ContradictionCheck(a, b).largest_m(np.zeros(3))
+    got = contradiction.ContradictionCheck(a, b).measure(np.zeros(3)).joined_m
     assert got == pytest.approx(100 * RES)
     assert got >= contradiction.MAX_CONTRADICTED_M
 
@@ -54,11 +54,11 @@ def test_a_doubled_wall_is_not_a_contradiction():
     # long: within FAR_M of the other map's wall, a wall a few cells off
     doubled = _room()
     doubled.log_odds[9:11, 30:70] = 3.0
-    assert contradiction.ContradictionCheck(_room(), doubled).largest_m(np.zeros(3)) == 0.0
+    assert contradiction.ContradictionCheck(_room(), doubled).measure(np.zeros(3)).joined_m == 0.0
     # the same wall 0.6 m inside stands in the other's free floor
     far = _room()
     far.log_odds[17:19, 30:70] = 3.0
-    assert contradiction.ContradictionCheck(_room(), far).largest_m(np.zeros(3)) == pytest.approx(80 * RES)
+    assert contradiction.ContradictionCheck(_room(), far).measure(np.zeros(3)).joined_m == pytest.approx(80 * RES)
 
 
 def test_a_dotted_trail_is_not_an_object_but_a_solid_outline_is():
@@ -87,9 +87,9 @@ def test_a_wall_where_the_other_map_carved_free_up_to_its_unknown_is_not_a_contr
     # free cells, but at A's free/unknown border, which is not clear sight
     grazed = _room()
     grazed.log_odds[7:83, 103:105] = -2.0
-    assert contradiction.ContradictionCheck(grazed, _room()).largest_m(np.zeros(3)) == 0.0
+    assert contradiction.ContradictionCheck(grazed, _room()).measure(np.zeros(3)).joined_m == 0.0
     # with no margin at the unknown border the same wall would refuse the merge
-    assert contradiction.ContradictionCheck(grazed, _room(), edge_m=0.0).largest_m(np.zeros(3)) >= contradiction.MAX_CONTRADICTED_M
+    assert contradiction.ContradictionCheck(grazed, _room(), edge_m=0.0).measure(np.zeros(3)).joined_m >= contradiction.MAX_CONTRADICTED_M
 
 
 def test_the_check_follows_the_transform():
@@ -100,9 +100,9 @@ def test_the_check_follows_the_transform():
     b = OccupancyMap(np.ascontiguousarray(room_box.log_odds[::-1, ::-1]), RES, (0.0, 0.0))
     t_true = np.array([nx * RES, ny * RES, np.pi])
     check = contradiction.ContradictionCheck(_room(), b)
-    assert check.largest_m(t_true) == pytest.approx(100 * RES)
+    assert check.measure(t_true).joined_m == pytest.approx(100 * RES)
     # half a metre off, B's walls stand in A's free floor
-    assert check.largest_m(t_true + [0.5, 0.0, 0.0]) > 3.0
+    assert check.measure(t_true + [0.5, 0.0, 0.0]).joined_m > 3.0
 
 
 def test_office_twin_rooms_are_refused_for_their_furniture(monkeypatch):
@@ -121,7 +121,7 @@ def test_office_twin_rooms_are_refused_for_their_furniture(monkeypatch):
     truth = np.array([17.6, 0.0, np.pi])  # compose(inverse(spawn_0), spawn_1) of `office`
     _, trans = tf.error(alias.transform, truth, np.zeros(2))
     assert trans > 5.0
-    assert contradiction.ContradictionCheck(a, b).largest_m(alias.transform) > 2 * limit_m
+    assert contradiction.ContradictionCheck(a, b).measure(alias.transform).joined_m > 2 * limit_m
 
 
 def test_a_true_merge_with_a_robots_trail_is_accepted(monkeypatch):
