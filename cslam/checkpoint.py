@@ -59,12 +59,8 @@ def save(path: Path, f: Rbpf, identity: dict, progress: dict) -> None:
         identity: what a resume must match (see module docstring).
         progress: JSON-able counters of the run, e.g. {"readings_done": k}.
     """
-    path = Path(path)
     arrays, scalars = f.state()
-    header = {"format": FORMAT, "identity": identity, "progress": progress, "filter": scalars}
-    arrays["header_json"] = np.array(json.dumps(header))
-    with atomic_file(path, "wb") as fh:
-        np.savez(fh, **arrays)
+    write(path, {"format": FORMAT, "identity": identity, "progress": progress, "filter": scalars}, arrays)
 
 
 def load(path: Path, spec: ScanSpec, config: SlamConfig, identity: dict) -> tuple[Rbpf, dict]:
@@ -75,21 +71,7 @@ def load(path: Path, spec: ScanSpec, config: SlamConfig, identity: dict) -> tupl
             for another input, configuration or seed (the message names the field).
     """
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-        header = json.loads(str(arrays.pop("header_json")))
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        raise InputError(f"{path}: not a readable checkpoint ({exc}); delete it to start afresh") from None
-    if header.get("format") != FORMAT:
-        raise InputError(f"{path}: checkpoint format {header.get('format')!r}, this version reads {FORMAT}")
-    saved = header.get("identity", {})
-    identity = json.loads(json.dumps(identity))  # as saved: tuples become lists
-    for key in sorted(set(identity) | set(saved)):
-        if saved.get(key) != identity.get(key):
-            raise InputError(f"{path}: checkpoint made with another {key} than this run "
-                             f"({_short(saved.get(key))} vs {_short(identity.get(key))}); "
-                             f"delete it or run without --resume")
+    header, arrays = read(path, FORMAT, identity)
     f = Rbpf(spec, config, np.random.default_rng(0))
     try:
         f.load_state(arrays, header["filter"])
@@ -98,31 +80,59 @@ def load(path: Path, spec: ScanSpec, config: SlamConfig, identity: dict) -> tupl
     return f, header.get("progress", {})
 
 
+def write(path: Path, header: dict, arrays: dict[str, np.ndarray]) -> None:
+    """Write `arrays` and the JSON `header` as one `.npz`, atomically."""
+    arrays = dict(arrays)
+    arrays["header_json"] = np.array(json.dumps(header))
+    with atomic_file(Path(path), "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def read(path: Path, fmt: int, identity: dict) -> tuple[dict, dict[str, np.ndarray]]:
+    """(header, arrays) of a checkpoint `write` made, checked against `fmt` and `identity`.
+
+    Raises:
+        InputError: the file is unreadable or truncated, of another format, or made
+            for another identity (the message names the field that differs).
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        header = json.loads(str(arrays.pop("header_json")))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{path}: not a readable checkpoint ({exc}); delete it to start afresh") from None
+    if header.get("format") != fmt:
+        raise InputError(f"{path}: checkpoint format {header.get('format')!r}, this version reads {fmt}")
+    saved = header.get("identity", {})
+    identity = json.loads(json.dumps(identity))  # as saved: tuples become lists
+    for key in sorted(set(identity) | set(saved)):
+        if saved.get(key) != identity.get(key):
+            raise InputError(f"{path}: checkpoint made with another {key} than this run "
+                             f"({_short(saved.get(key))} vs {_short(identity.get(key))}); "
+                             f"delete it or run without --resume")
+    return header, arrays
+
+
 def _short(value) -> str:
     text = json.dumps(value, sort_keys=True, default=str)
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-class Checkpoints:
-    """When a run saves, and where.
+class SaveSchedule:
+    """When a long job saves: every `every_s` wall seconds, at least, and never
+    more than `MAX_COST_SHARE` of the time (see `due`).
 
     Args:
-        path: the checkpoint file.
-        every_s: wall seconds between checkpoints, at least (see `due`); 0 saves
-            after every processed scan.
-        identity: what a resume must match.
-        on_save: called after each save with (filter, progress dict), e.g. to
-            write the map and trajectory so far.
+        every_s: wall seconds between saves, at least; 0 saves at every chance.
+    Raises:
+        InputError: every_s negative or NaN.
     """
 
-    def __init__(self, path: Path, every_s: float, identity: dict,
-                 on_save: Callable[[Rbpf, dict], None] | None = None) -> None:
+    def __init__(self, every_s: float) -> None:
         if not every_s >= 0:
             raise InputError(f"--checkpoint-every: must be >= 0 seconds, got {every_s}")
-        self.path = Path(path)
         self.every_s = float(every_s)
-        self.identity = identity
-        self.on_save = on_save
         self.n_saved = 0
         self._last = time.perf_counter()
         self._last_cost_s = 0.0
@@ -135,14 +145,38 @@ class Checkpoints:
         since = time.perf_counter() - self._last
         return since >= self.every_s and (self.every_s == 0 or since >= self._last_cost_s / MAX_COST_SHARE)
 
+    def _saved(self, t0: float) -> None:
+        """Count a save that began at perf_counter() `t0` and has just ended."""
+        self.n_saved += 1
+        self._last = time.perf_counter()
+        self._last_cost_s = self._last - t0
+
+
+class Checkpoints(SaveSchedule):
+    """When a filter run saves, and where.
+
+    Args:
+        path: the checkpoint file.
+        every_s: wall seconds between checkpoints, at least (see `due`); 0 saves
+            after every processed scan.
+        identity: what a resume must match.
+        on_save: called after each save with (filter, progress dict), e.g. to
+            write the map and trajectory so far.
+    """
+
+    def __init__(self, path: Path, every_s: float, identity: dict,
+                 on_save: Callable[[Rbpf, dict], None] | None = None) -> None:
+        super().__init__(every_s)
+        self.path = Path(path)
+        self.identity = identity
+        self.on_save = on_save
+
     def save(self, f: Rbpf, progress: dict) -> None:
         t0 = time.perf_counter()
         save(self.path, f, self.identity, progress)
-        self.n_saved += 1
         if self.on_save is not None:
             self.on_save(f, progress)
-        self._last = time.perf_counter()
-        self._last_cost_s = self._last - t0
+        self._saved(t0)
 
     def load(self, spec: ScanSpec, config: SlamConfig) -> tuple[Rbpf, dict] | None:
         """The saved filter and progress, or None when there is no checkpoint."""

@@ -197,3 +197,26 @@ class Link:
             "lost_fraction": lost / self.sent if self.sent else 0.0,
             "mean_delay_s": self._delay_sum_s / self.delivered if self.delivered else None,
         }
+
+    _STATE_FIELDS = ("_seq", "sent", "dropped_random", "dropped_range", "delivered", "_delay_sum_s")
+
+    def state(self) -> dict[str, Any]:
+        """The link's counters, generator and messages in flight (payloads by reference),
+        so that `load_state` on a link of the same config continues exactly as this one."""
+        return {"rng": self._rng.bit_generator.state, "queue": [list(m) for m in self._queue],
+                **{name: getattr(self, name) for name in self._STATE_FIELDS}}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Take what `state` returned.
+
+        Raises:
+            ValueError: a state of another generator kind, or without a field.
+        """
+        if state["rng"].get("bit_generator") != type(self._rng.bit_generator).__name__:
+            raise ValueError(f"link state: generator {state['rng'].get('bit_generator')!r}, "
+                             f"this link {type(self._rng.bit_generator).__name__!r}")
+        self._rng.bit_generator.state = state["rng"]
+        # Already a heap: saved in heap order.
+        self._queue = [(float(m[0]), float(m[1]), int(m[2]), str(m[3]), str(m[4]), m[5]) for m in state["queue"]]
+        for name in self._STATE_FIELDS:
+            setattr(self, name, type(getattr(self, name))(state[name]))

@@ -126,6 +126,7 @@ class CslamPipeline:
         self.failed_workers: dict[str, str] = {}
         self.merges: list[MergeRecord] = []
         self._next_merge_t = config.merge_every_s
+        self.n_exchanges = 0  # map exchanges so far (a merge may come of each, or not)
         from cslam.link import Link, LinkConfig
 
         self.link = Link(config.link or LinkConfig(), np.random.default_rng(self._seed + 99))
@@ -154,6 +155,7 @@ class CslamPipeline:
                 self.finish_agent(agent)
         if t + 1e-9 >= self._next_merge_t:
             self._next_merge_t += self.config.merge_every_s
+            self.n_exchanges += 1
             return self.merge(t)
         return None
 
@@ -257,11 +259,15 @@ class CslamPipeline:
                 self._accepted_pairs[(names[i], names[j])] = np.array(pair.transform, dtype=np.float64)
         n_acc = sum(1 for tr in result.transforms if tr.accepted) - 1  # the reference is trivially "accepted"
         rec = MergeRecord(t=float(t), result=result, n_accepted=max(n_acc, 0))
-        if self.merges:
+        if self.merges and self.merges[-1].result is not None:
             prev = self.merges[-1]
             self.merges[-1] = replace(prev, result=replace(prev.result, merged=None))
         self.merges.append(rec)
         return rec
+
+    def latest_maps(self) -> dict:
+        """{agent: its map at the latest exchange} (no worker is asked)."""
+        return {a: self._last[a].map for a in self.agents if a in self._last}
 
     def scans_processed(self) -> dict[str, int]:
         """{agent: scans its filter had processed at its latest snapshot} (0 before the first)."""
@@ -279,6 +285,58 @@ class CslamPipeline:
             self.finish_agent(agent)
         return PipelineResult(robots=dict(self._finished), merges=list(self.merges),
                               failed_workers=dict(self.failed_workers), link_stats=self.link.stats())
+
+    def state(self) -> dict:
+        """Everything the pipeline holds between two steps, for a checkpoint (`cslam.io.pack` stores it).
+
+        Each running robot's filter (its worker's `state`), the maps the merger
+        host has received and those in flight on the link, finished robots'
+        results, and the merge history. Earlier merges keep only their time
+        and count of accepted robots (`MergeRecord.result` None): the merged
+        map and transforms a run reports are those of its last merge.
+        """
+        return {
+            "workers": {a: self.slam[a].state() for a in self.active_agents()},
+            "last": dict(self._last),
+            "finished": dict(self._finished),
+            "failed_workers": dict(self.failed_workers),
+            "merges": [(m.t, m.n_accepted) for m in self.merges],
+            "next_merge_t": self._next_merge_t,
+            "n_exchanges": self.n_exchanges,
+            "link": self.link.state(),
+            # `_exchange` tells by identity whether a finished robot's last map has
+            # arrived: `cslam.io.pack` keeps a snapshot that is in `last`, `received`
+            # and the link's queue one object.
+            "received": dict(self._received),
+            "positions": dict(self._positions),
+            "accepted_pairs": dict(self._accepted_pairs),
+        }
+
+    def load_state(self, state: dict) -> None:
+        """Continue from `state()` of a pipeline made with the same agents and settings.
+
+        Raises:
+            ValueError: a state of other agents.
+        """
+        known = set(self.agents)
+        saved = set(state["workers"]) | set(state["finished"]) | set(state["failed_workers"])
+        if not saved <= known:
+            raise ValueError(f"pipeline state: agents {sorted(saved - known)} are not in this run {self.agents}")
+        for a in self.agents:
+            if a in state["workers"]:
+                self.slam[a].load_state(state["workers"][a])
+            else:  # finished or failed before the checkpoint: no filter to run
+                self.slam[a].close()
+        self._last = dict(state["last"])
+        self._finished = dict(state["finished"])
+        self.failed_workers = dict(state["failed_workers"])
+        self.merges = [MergeRecord(t=float(t), result=None, n_accepted=int(n)) for t, n in state["merges"]]
+        self._next_merge_t = float(state["next_merge_t"])
+        self.n_exchanges = int(state["n_exchanges"])
+        self.link.load_state(state["link"])
+        self._received = dict(state["received"])
+        self._positions = {a: np.asarray(p, dtype=np.float64) for a, p in state["positions"].items()}
+        self._accepted_pairs = {tuple(k): np.asarray(v, dtype=np.float64) for k, v in state["accepted_pairs"].items()}
 
     def close(self) -> None:
         for w in self.slam.values():

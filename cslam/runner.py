@@ -8,6 +8,7 @@ truth (`infos`) goes to the evaluation, never to SLAM or merging.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -136,6 +137,8 @@ class RunData:
     anon_rss_mb: list = field(default_factory=list)  # (t, anonymous MB of the same processes)
     # At each exchange: (t, MB of this process, anonymous MB of it, {agent: the worker's memory parts}).
     memory: list = field(default_factory=list)
+    resumed_at_step: int | None = None  # the checkpoint's step, when the run was resumed
+    checkpoints_written: int = 0
 
 
 def _link_config(link: dict | None):
@@ -181,11 +184,21 @@ def default_model_for_sensor(ann: str, profile_name: str) -> str:
     return str(path)
 
 
-def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData:
+def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoints=None,
+             resume: bool = False) -> RunData:
     """Run the simulation and the CSLAM pipeline; returns the raw results.
 
+    Args:
+        progress: show a progress bar.
+        on_merge: called with (MergeRecord, pipeline) after each map exchange.
+        checkpoints: a `cslam.run_checkpoint.RunCheckpoints`: the state is saved at
+            map exchanges as it says (None: no checkpoints).
+        resume: continue from the checkpoint if there is one: the simulation is
+            replayed up to its step without SLAM, then the pipeline is restored
+            (the same result as a run that never stopped, but for wall times).
     Raises:
-        InputError / SimInputError: bad world, robot, model or option.
+        InputError / SimInputError: bad world, robot, model or option; a
+            checkpoint of another run, or whose step the replay does not reproduce.
     """
     from sim.env import parallel_env
     from sim.follower import PurePursuit
@@ -250,23 +263,49 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
         bar = progress_bar(total=max_steps, unit="step", desc="cslam run")
     t = 0.0
     wall0 = time.perf_counter()
+    wall_before = 0.0  # wall seconds of the sessions before a resume
     steps = 0
+    start_step = 0
+
+    def advance():
+        """One control step of the simulation; returns (observations, infos, t)."""
+        nonlocal t
+        # The followers stand in for human operators: they see the true poses.
+        poses = {a: np.asarray(infos[a]["pose"]) for a in env.agents}
+        actions = {
+            a: np.asarray(followers[a].action(poses[a], others_xy=np.array(
+                [poses[b][:2] for b in env.agents if b != a]).reshape(-1, 2)), dtype=np.float32)
+            for a in env.agents
+        }
+        obs, _rew, _term, _trunc, step_infos = env.step(actions)
+        for a in obs:
+            t = float(step_infos[a]["t"])
+            truth_t[a].append(t)
+            truth_p[a].append(step_infos[a]["pose"])
+            collisions[a] += int(bool(step_infos[a].get("collision", False)))
+        return obs, step_infos, t
+
     try:
-        for steps in range(1, max_steps + 1):
-            # The followers stand in for human operators: they see the true poses.
-            poses = {a: np.asarray(infos[a]["pose"]) for a in env.agents}
-            actions = {
-                a: np.asarray(followers[a].action(poses[a], others_xy=np.array(
-                    [poses[b][:2] for b in env.agents if b != a]).reshape(-1, 2)), dtype=np.float32)
-                for a in env.agents
-            }
-            obs, _rew, term, trunc, infos = env.step(actions)
-            for a in obs:
-                t = float(infos[a]["t"])
-                truth_t[a].append(t)
-                truth_p[a].append(infos[a]["pose"])
-                collisions[a] += int(bool(infos[a].get("collision", False)))
+        saved = checkpoints.load() if (resume and checkpoints is not None) else None
+        if resume and checkpoints is not None and saved is None:
+            print(f"cslam run: no checkpoint at {checkpoints.path}: starting from the first step", file=sys.stderr)
+        if saved is not None:
+            start_step = int(saved["progress"]["steps"])
+            print(f"cslam run: resuming from {checkpoints.path} at step {start_step} "
+                  f"(replaying the simulation to it)", file=sys.stderr)
+            for _ in range(start_step):
+                obs, infos, t = advance()
+            _check_replay(checkpoints.path, saved["runner"], env.agents, infos, collisions)
+            pipeline.load_state(saved["pipeline"])
+            rss[:], anon[:], memory[:] = saved["runner"]["rss"], saved["runner"]["anon"], saved["runner"]["memory"]
+            frames[:] = saved["runner"]["frames"]
+            wall_before = float(saved["progress"]["wall_s"])
+            if bar is not None:
+                bar.update(start_step)
+        for steps in range(start_step + 1, max_steps + 1):
+            obs, infos, t = advance()
             positions = {a: infos[a]["pose"][:2] for a in obs}  # for the radio's range only
+            exchanges = pipeline.n_exchanges
             rec = pipeline.step(obs, t, positions)
             if rec is not None:
                 sample_rss(t)
@@ -275,6 +314,14 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
                     frames.append((t, {a: s.map for a, s in snaps.items()}, rec.result.merged))
                 if on_merge is not None:
                     on_merge(rec, pipeline)
+            # Saved at map exchanges, merge or not: every robot's maps are fresh there.
+            if checkpoints is not None and pipeline.n_exchanges > exchanges and checkpoints.due():
+                checkpoints.save(
+                    pipeline,
+                    {"steps": steps, "sim_time_s": t, "wall_s": wall_before + time.perf_counter() - wall0,
+                     "merges": len(pipeline.merges), "merges_accepted": sum(m.n_accepted for m in pipeline.merges)},
+                    {"agents": list(env.agents), "pose": {a: np.asarray(infos[a]["pose"]) for a in env.agents},
+                     "collisions": dict(collisions), "rss": rss, "anon": anon, "memory": memory, "frames": frames})
             if bar is not None:
                 n_acc = sum(m.n_accepted for m in pipeline.merges)
                 # Scans processed per robot as of the last exchange (the workers are asked only then).
@@ -297,9 +344,24 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None) -> RunData
         truth_t={a: v.array() for a, v in truth_t.items()},
         truth_poses={a: v.array() for a, v in truth_p.items()},
         start_pose_world=start, world_spec=env.world_spec, sim_time_s=t,
-        wall_s=time.perf_counter() - wall0, steps=steps, collisions=collisions, frames=frames, rss_mb=rss,
-        anon_rss_mb=anon, memory=memory,
+        wall_s=wall_before + time.perf_counter() - wall0, steps=steps, collisions=collisions, frames=frames, rss_mb=rss,
+        anon_rss_mb=anon, memory=memory, resumed_at_step=start_step if saved is not None else None,
+        checkpoints_written=0 if checkpoints is None else checkpoints.n_saved,
     )
+
+
+def _check_replay(path, saved: dict, agents, infos: dict, collisions: dict) -> None:
+    """Refuse a resume whose replayed simulation is not where the checkpoint was taken."""
+    why = None
+    if list(agents) != list(saved["agents"]):
+        why = f"robots {list(agents)} instead of {saved['agents']}"
+    elif any(not np.array_equal(np.asarray(infos[a]["pose"]), saved["pose"][a]) for a in agents):
+        why = "other true poses"
+    elif dict(collisions) != dict(saved["collisions"]):
+        why = f"collisions {dict(collisions)} instead of {saved['collisions']}"
+    if why is not None:
+        raise InputError(f"{path}: replaying the simulation to the checkpoint's step gives {why} "
+                         f"(made by other code or on another platform?); delete it to start afresh")
 
 
 def rss_growth(rss: list, prefix: str = "rss") -> dict:
@@ -463,5 +525,7 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
         **rss_growth(data.anon_rss_mb, "anon_rss"),
         "memory_samples": memory_series(data.memory),
         "faults": data.config.faults or {},
+        "resumed_at_step": data.resumed_at_step,
+        "checkpoints_written": data.checkpoints_written,
     }
     return {"run": run, "robots": robots, "merged": merged}

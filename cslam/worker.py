@@ -4,7 +4,9 @@ Both kinds keep one interface: `submit(odom, ranges, t)` queues a reading and
 returns at once; `snapshot()` waits until every queued reading is processed and
 returns the best map so far (a synchronisation point, so merges happen on the
 same data whatever the scheduling, and runs stay deterministic); `result()`
-ends the worker and returns the map and a pose for every reading.
+ends the worker and returns the map and a pose for every reading;
+`state()` / `load_state()` take and restore the filter's whole state (for
+`cslam run`'s checkpoints), `state()` also after the queue is drained.
 
 A worker process that dies is reported as `WorkerDied` naming the robot; the
 pipeline keeps that robot's last snapshot and carries on with the others.
@@ -113,6 +115,25 @@ class LocalSlamWorker:
         poses = poses_at_readings(odom, idx, traj, t)
         return SlamResult(f.best_map(), t, poses, odom, idx, len(t), len(idx), self._cpu_s, self._pose_std())
 
+    def state(self) -> dict:
+        """The filter's state (`Rbpf.state`: arrays and JSON-able scalars) and the CPU time so far."""
+        if self._rbpf is None:
+            return {"cpu_s": self._cpu_s, "arrays": None, "scalars": None}
+        arrays, scalars = self._rbpf.state()
+        return {"cpu_s": self._cpu_s, "arrays": arrays, "scalars": scalars}
+
+    def load_state(self, state: dict) -> None:
+        """Continue from what `state` returned (on a worker of the same spec and config)."""
+        self._cpu_s = float(state["cpu_s"])
+        if state["arrays"] is None:
+            self._rbpf = None
+            return
+        from cslam.rbpf import Rbpf
+
+        f = Rbpf(self._spec, self._config, np.random.default_rng(self._seed))
+        f.load_state(state["arrays"], state["scalars"])
+        self._rbpf = f
+
     def close(self) -> None:
         pass
 
@@ -131,6 +152,11 @@ def _worker_main(spec, config, seed, inbox, outbox, threads=None) -> None:
                 worker.submit(msg[1], msg[2], msg[3])
             elif kind == "snapshot":
                 outbox.put(("ok", worker.snapshot()))
+            elif kind == "state":
+                outbox.put(("ok", worker.state()))
+            elif kind == "load":
+                worker.load_state(msg[1])
+                outbox.put(("ok", None))
             elif kind == "result":
                 outbox.put(("ok", worker.result()))
                 return
@@ -166,8 +192,8 @@ class ProcessSlamWorker:
             raise WorkerDied(f"SLAM worker of {self.name} died (exit code {self.process.exitcode})")
         self._inbox.put(("scan", np.asarray(odom, dtype=np.float64), np.asarray(ranges_m, dtype=np.float32), float(t)))
 
-    def _call(self, kind: str):
-        self._inbox.put((kind,))
+    def _call(self, kind: str, *args):
+        self._inbox.put((kind, *args))
         while True:
             try:
                 status, payload = self._outbox.get(timeout=1.0)
@@ -183,6 +209,14 @@ class ProcessSlamWorker:
 
     def snapshot(self) -> Snapshot:
         return self._call("snapshot")
+
+    def state(self) -> dict:
+        """`LocalSlamWorker.state` of the worker process, once its queue is drained."""
+        return self._call("state")
+
+    def load_state(self, state: dict) -> None:
+        """`LocalSlamWorker.load_state` in the worker process (before any reading is submitted)."""
+        self._call("load", state)
 
     def result(self) -> SlamResult:
         out = self._call("result")

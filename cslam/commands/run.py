@@ -2,6 +2,12 @@
 
 Options left out take their value from `--config YAML` when given, else from
 `cslam.runner.RunConfig`'s defaults (lab, 2 robots, 100 particles, shipped ANN).
+
+A long run saves its state to `checkpoint.npz` in --out at map exchanges (every
+`--checkpoint-every` seconds), with each robot's map and the merged map so far
+and `progress.json`. After a crash or a killed job, the same command with
+`--resume` continues from there (`cslam.run_checkpoint`) and writes what the
+run would have written had it not stopped; the checkpoint is removed at the end.
 """
 
 from __future__ import annotations
@@ -40,6 +46,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--laps", type=int, default=None, help="times each robot drives its route (default 1)")
     p.add_argument("--gif", action="store_const", const=True, default=None, help="write mapping.gif")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS",
+                   help="save the run's state to --out/checkpoint.npz at a map exchange once this many wall "
+                        "seconds have passed (default 60; 0: at every exchange), with the maps so far")
+    p.add_argument("--no-checkpoint", action="store_true", help="save no checkpoints")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from --out/checkpoint.npz if it is there (same options)")
     p.add_argument("--seed", type=int, default=None, help="seed of every random generator (default 0)")
     p.add_argument("--out", type=Path, default=Path("runs/run"), help="output folder (default runs/run)")
 
@@ -51,14 +63,23 @@ _FIELDS = ("world", "robots", "particles", "ann", "steps", "max_duration_s", "me
 def main(args: argparse.Namespace) -> int:
     from cslam.commands.common import prepare_out, write_json
     from cslam.report import mapping_gif, summary_figure, write_outputs
+    from cslam.errors import InputError
+    from cslam.run_checkpoint import RunCheckpoints, run_identity, write_progress
     from cslam.runner import RunConfig, evaluate, load_run_config, simulate
 
     given = {k: getattr(args, k) for k in _FIELDS if getattr(args, k) is not None}
     cfg = load_run_config(args.config, **given) if args.config else RunConfig(**given).validate()
     if args.sensor is not None:
         cfg.env_cfg = {**cfg.env_cfg, "sensor": args.sensor}
-    # The output folder is made only once the run has succeeded: bad input writes nothing.
-    data = simulate(cfg, progress=not args.quiet)
+    if args.resume and args.no_checkpoint:
+        raise InputError("--resume needs checkpoints: drop --no-checkpoint")
+    checkpoints = None
+    if not args.no_checkpoint:
+        checkpoints = RunCheckpoints(args.out, args.checkpoint_every, run_identity(cfg),
+                                     on_save=lambda pipeline, progress: write_progress(args.out, pipeline, progress))
+    # The output folder is made at the first checkpoint (a map exchange) or once the
+    # run has succeeded: bad input writes nothing.
+    data = simulate(cfg, progress=not args.quiet, checkpoints=checkpoints, resume=args.resume)
     out = prepare_out(args.out)
     metrics = evaluate(data)
     write_outputs(out, data, metrics)
@@ -66,6 +87,8 @@ def main(args: argparse.Namespace) -> int:
     if cfg.gif:
         mapping_gif(out / "mapping.gif", data)
     write_json(out / "metrics.json", metrics)
+    if checkpoints is not None:
+        checkpoints.remove()
     print(_one_line_summary(metrics, out))
     return 0
 

@@ -1,0 +1,214 @@
+"""`cslam run` checkpoints: a run stopped at a map exchange and resumed writes what it would have written."""
+
+from __future__ import annotations
+
+import filecmp
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cslam.checkpoint import read, write
+from cslam.errors import InputError
+from cslam.io.pack import pack, unpack
+from cslam.link import Link, LinkConfig
+from cslam.maps import OccupancyMap
+from cslam.report import write_outputs
+from cslam.run_checkpoint import FORMAT, RunCheckpoints, run_identity
+from cslam.runner import RunConfig, evaluate, simulate
+from cslam.worker import Snapshot
+
+# 150 steps (30 s), an exchange every 5 s: six exchanges. robot_1 fails at 12 s (a
+# finished robot in the checkpoint) and the link loses and delays maps (messages
+# in flight and its generator), so the saved state has every part.
+BASE = dict(world="lab", robots=3, particles=10, ann="none", kinematic=True, merge_every_s=5.0, seed=5, steps=150,
+            link={"drop_rate": 0.3, "delay_s": 6.0}, faults={"robot_failures": {"robot_1": 12.0}})
+# Figures that differ between a resumed run and one that never stopped.
+SESSION_FIELDS = {"wall_s", "real_time_factor", "resumed_at_step", "checkpoints_written", "ms_per_processed_scan",
+                  "slam_cpu_s"}
+
+
+class _Crash(RuntimeError):
+    pass
+
+
+class CrashAfter(RunCheckpoints):
+    """Checkpoints that stop the run (an exception, as a crash would) after the n-th save."""
+
+    def __init__(self, *args, n: int, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.n = n
+
+    def save(self, pipeline, progress, runner) -> None:
+        super().save(pipeline, progress, runner)
+        if self.n_saved == self.n:
+            raise _Crash(f"stopped after checkpoint {self.n}")
+
+
+def _comparable(metrics: dict) -> dict:
+    """metrics.json without the per-session figures (time, memory)."""
+    run = {k: v for k, v in metrics["run"].items()
+           if k not in SESSION_FIELDS and not k.startswith(("rss", "anon_rss", "memory"))}
+    robots = {a: {k: v for k, v in r.items() if k not in SESSION_FIELDS} for a, r in metrics["robots"].items()}
+    return {"run": run, "robots": robots, "merged": metrics["merged"]}
+
+
+def _outputs(tmp: Path, data) -> tuple[dict, list[Path]]:
+    metrics = evaluate(data)
+    return metrics, write_outputs(tmp, data, metrics)
+
+
+def test_pack_round_trip():
+    m = OccupancyMap(np.arange(12, dtype=np.float32).reshape(3, 4), 0.05, (1.5, -2.0))
+    snap = Snapshot(m, np.array([1.0, 2.0, 0.5]), 10, 4, 0.01, {"rss_mb": 12.5})
+    tree = {"a": [1, 2.5, float("nan"), None, True], ("robot_0", "robot_1"): np.eye(3), "snap": snap,
+            "big": 2 ** 100, "t": (1, "x"), "i": np.int64(7)}
+    arrays: dict = {}
+    packed = json.loads(json.dumps(pack(tree, arrays)))  # through JSON, as saved
+    back = unpack(packed, arrays)
+    assert back["a"][:2] == [1, 2.5] and np.isnan(back["a"][2]) and back["a"][3:] == [None, True]
+    assert np.array_equal(back[("robot_0", "robot_1")], np.eye(3))
+    assert back["big"] == 2 ** 100 and back["t"] == (1, "x") and back["i"] == 7
+    shared = unpack(json.loads(json.dumps(pack({"x": snap, "y": [snap, m]}, arrays))), arrays)
+    assert shared["x"] is shared["y"][0] and shared["x"].map is shared["y"][1]  # one object, as packed
+    s = back["snap"]
+    assert isinstance(s, Snapshot) and isinstance(s.map, OccupancyMap)
+    assert np.array_equal(s.map.log_odds, m.log_odds) and s.map.origin_xy == (1.5, -2.0)
+    assert s.n_processed == 4 and s.memory == {"rss_mb": 12.5}
+    with pytest.raises(TypeError, match="cannot store a object"):
+        pack(object(), {})
+
+
+def test_link_state_continues_exactly():
+    cfg = LinkConfig(drop_rate=0.4, delay_s=2.0)
+    a = Link(cfg, np.random.default_rng(1))
+    for k in range(10):
+        a.send(float(k), "robot_1", "robot_0", {"k": k}, 1.0)
+        a.deliver(float(k))
+    b = Link(cfg, np.random.default_rng(99))
+    arrays: dict = {}
+    b.load_state(unpack(json.loads(json.dumps(pack(a.state(), arrays))), arrays))
+    assert b.stats() == a.stats() and a.in_flight > 0
+    for k in range(10, 30):
+        assert a.send(float(k), "robot_1", "robot_0", k, 1.0) == b.send(float(k), "robot_1", "robot_0", k, 1.0)
+        assert a.deliver(float(k)) == b.deliver(float(k))
+    assert b.stats() == a.stats()
+
+
+@pytest.mark.parametrize("workers", ["local", "process"])
+def test_resumed_run_writes_what_an_unstopped_run_writes(tmp_path, workers):
+    cfg = RunConfig(**BASE, workers=workers, gif=workers == "local")
+    ref_data = simulate(cfg, progress=False)
+    ref_metrics, ref_files = _outputs(tmp_path / "ref", ref_data)
+
+    out = tmp_path / "run"
+    # Stopped after the 4th exchange (t = 20 s): robot_1 has failed, maps are in flight.
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(out, 0.0, run_identity(cfg), n=4))
+    saved = RunCheckpoints(out, 0.0, run_identity(cfg)).load()
+    assert saved["progress"]["steps"] == 100
+    assert "robot_1" in saved["pipeline"]["finished"] and saved["pipeline"]["link"]["queue"]
+
+    data = simulate(cfg, progress=False, checkpoints=RunCheckpoints(out, 0.0, run_identity(cfg)), resume=True)
+    assert data.resumed_at_step == 100 and data.checkpoints_written == 2  # exchanges at 25 and 30 s
+    metrics, files = _outputs(out, data)
+    assert _comparable(metrics) == _comparable(ref_metrics)
+    assert metrics["merged"]["n_merges"] > saved["progress"]["merges"] >= 2  # merges before and after the stop
+    for ref, new in zip(ref_files, files):
+        assert filecmp.cmp(ref, new, shallow=False), new.name
+    # The GIF's frames: those from before the stop came back from the checkpoint.
+    assert len(data.frames) == len(ref_data.frames) and (len(data.frames) >= 3 or not cfg.gif)
+    for (t_a, maps_a, merged_a), (t_b, maps_b, merged_b) in zip(ref_data.frames, data.frames):
+        assert t_a == t_b and maps_a.keys() == maps_b.keys()
+        assert all(np.array_equal(maps_a[k].log_odds, maps_b[k].log_odds) for k in maps_a)
+        assert np.array_equal(merged_a.log_odds, merged_b.log_odds)
+
+
+def test_resume_refuses_another_run(tmp_path):
+    cfg = RunConfig(**BASE, workers="local")
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
+    other = RunConfig(**{**BASE, "seed": 6}, workers="local")
+    with pytest.raises(InputError, match=r"checkpoint\.npz: checkpoint made with another run_config"):
+        simulate(other, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(other)), resume=True)
+
+
+def test_resume_refuses_a_replay_that_lands_elsewhere(tmp_path):
+    cfg = RunConfig(**BASE, workers="local")
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
+    path = tmp_path / "checkpoint.npz"
+    header, arrays = read(path, FORMAT, run_identity(cfg))
+    runner = unpack(header["state"]["runner"], arrays)
+    runner["pose"]["robot_0"] = runner["pose"]["robot_0"] + 1e-9  # as if other code had simulated it
+    header["state"]["runner"] = pack(runner, arrays)
+    write(path, header, arrays)
+    with pytest.raises(InputError, match="replaying the simulation to the checkpoint's step gives other true poses"):
+        simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+
+
+def test_truncated_checkpoint_is_refused_by_name(tmp_path):
+    cfg = RunConfig(**BASE, workers="local")
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
+    path = tmp_path / "checkpoint.npz"
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(InputError, match=r"checkpoint\.npz: not a readable checkpoint"):
+        simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+
+
+def test_cli_killed_run_resumes(tmp_path):
+    """A real SIGKILL of `cslam run` after a checkpoint, then `--resume`: the same files."""
+    opts = ["run", "--world", "lab", "--robots", "2", "--particles", "10", "--no-ann", "--fast", "--steps", "150",
+            "--merge-every", "5", "--seed", "5", "--quiet", "--checkpoint-every", "0"]
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    cli = [sys.executable, "-m", "cslam.cli"]
+    subprocess.run([*cli, *opts, "--out", str(tmp_path / "ref")], check=True, env=env, capture_output=True)
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*cli, *opts, "--out", str(out)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    progress = out / "progress.json"
+    try:
+        # Killed once the third exchange's checkpoint and maps are written (t = 15 s of 30).
+        while proc.poll() is None:
+            try:
+                if json.loads(progress.read_text())["steps"] >= 75:
+                    break
+            except (OSError, ValueError):
+                pass
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert (out / "checkpoint.npz").exists() and (out / "robot_0" / "map.yaml").exists()
+    assert not (out / "metrics.json").exists()
+
+    done = subprocess.run([*cli, *opts, "--out", str(out), "--resume"], check=True, env=env, capture_output=True,
+                          text=True)
+    assert "resuming from" in done.stderr
+    assert not (out / "checkpoint.npz").exists() and not progress.exists()
+    ref_m = json.loads((tmp_path / "ref" / "metrics.json").read_text())
+    new_m = json.loads((out / "metrics.json").read_text())
+    assert _comparable(new_m) == _comparable(ref_m)
+    assert new_m["run"]["resumed_at_step"] >= 75
+    for name in ("robot_0/map.pgm", "robot_0/trajectory.tum", "robot_1/trajectory.tum", "merged.pgm",
+                 "transforms.json"):
+        assert filecmp.cmp(tmp_path / "ref" / name, out / name, shallow=False), name
+
+
+def test_cli_resume_needs_checkpoints(tmp_path, capsys):
+    from cslam.cli import main
+
+    assert main(["run", "--steps", "5", "--no-checkpoint", "--resume", "--out", str(tmp_path / "r")]) == 2
+    assert "--resume needs checkpoints" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
