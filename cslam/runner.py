@@ -300,6 +300,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             rss[:], anon[:], memory[:] = saved["runner"]["rss"], saved["runner"]["anon"], saved["runner"]["memory"]
             frames[:] = saved["runner"]["frames"]
             wall_before = float(saved["progress"]["wall_s"])
+            steps = start_step  # what the run reports if no step is left to do
             if bar is not None:
                 bar.update(start_step)
         for steps in range(start_step + 1, max_steps + 1):

@@ -130,6 +130,17 @@ def test_resumed_run_writes_what_an_unstopped_run_writes(tmp_path, workers):
         assert np.array_equal(merged_a.log_odds, merged_b.log_odds)
 
 
+def test_stopped_at_its_last_exchange(tmp_path):
+    """Nothing left to simulate after the checkpoint: the resumed run only finishes."""
+    cfg = RunConfig(**BASE, workers="local")
+    ref = _comparable(evaluate(simulate(cfg, progress=False)))
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=6))
+    data = simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+    assert data.resumed_at_step == 150 and data.steps == 150
+    assert _comparable(evaluate(data)) == ref
+
+
 def test_resume_refuses_another_run(tmp_path):
     cfg = RunConfig(**BASE, workers="local")
     with pytest.raises(_Crash):
