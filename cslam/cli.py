@@ -57,11 +57,24 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._module.main(args) or 0)
     except KeyboardInterrupt:
         print("cslam: interrupted", file=sys.stderr)
+        _resume_hint(args)
         return 130
     except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         # InputError and SimInputError are ValueErrors whose message names the place.
         print(f"cslam {args.command}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def _resume_hint(args) -> None:
+    """After a stop, say how to continue when the command left a checkpoint (run, slam-log)."""
+    out = getattr(args, "out", None)
+    if out is None or not hasattr(args, "resume") or getattr(args, "no_checkpoint", False):
+        return
+    from pathlib import Path
+
+    if (Path(out) / "checkpoint.npz").exists():
+        print(f"cslam: {Path(out) / 'checkpoint.npz'} holds the run so far; "
+              f"the same command with --resume continues it", file=sys.stderr)
 
 
 if __name__ == "__main__":

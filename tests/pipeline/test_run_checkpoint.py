@@ -223,3 +223,25 @@ def test_cli_resume_needs_checkpoints(tmp_path, capsys):
     assert main(["run", "--steps", "5", "--no-checkpoint", "--resume", "--out", str(tmp_path / "r")]) == 2
     assert "--resume needs checkpoints" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_ctrl_c_says_how_to_resume(tmp_path, capsys, monkeypatch):
+    """Ctrl-C after a checkpoint: exit 130 with the --resume hint; the hinted command completes the run."""
+    from cslam.cli import main
+
+    save = RunCheckpoints.save
+
+    def save_then_interrupt(self, *args):
+        save(self, *args)
+        raise KeyboardInterrupt
+
+    opts = ["run", "--world", "lab", "--robots", "2", "--particles", "10", "--no-ann", "--fast", "--steps", "60",
+            "--merge-every", "5", "--local-workers", "--quiet", "--checkpoint-every", "0", "--out", str(tmp_path)]
+    monkeypatch.setattr(RunCheckpoints, "save", save_then_interrupt)
+    assert main(opts) == 130
+    err = capsys.readouterr().err
+    assert "checkpoint.npz holds the run so far; the same command with --resume continues it" in err
+    monkeypatch.setattr(RunCheckpoints, "save", save)
+    assert main([*opts, "--resume"]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["run"]["resumed_at_step"] == 25 and metrics["run"]["steps"] == 60
