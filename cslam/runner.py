@@ -296,6 +296,10 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             for _ in range(start_step):
                 obs, infos, t = advance()
             _check_replay(checkpoints.path, saved["runner"], env.agents, infos, collisions)
+            if saved["runner"].get("sensor_models") != _models_digest(models, agents, spec):
+                raise InputError(f"{checkpoints.path}: the sensor models (--ann) correct ranges otherwise than "
+                                 f"when the checkpoint was made (a model retrained or replaced?); "
+                                 f"delete it to start afresh")
             pipeline.load_state(saved["pipeline"])
             rss[:], anon[:], memory[:] = saved["runner"]["rss"], saved["runner"]["anon"], saved["runner"]["memory"]
             frames[:] = saved["runner"]["frames"]
@@ -322,7 +326,8 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
                     {"steps": steps, "sim_time_s": t, "wall_s": wall_before + time.perf_counter() - wall0,
                      "merges": len(pipeline.merges), "merges_accepted": sum(m.n_accepted for m in pipeline.merges)},
                     {"agents": list(env.agents), "pose": {a: np.asarray(infos[a]["pose"]) for a in env.agents},
-                     "collisions": dict(collisions), "rss": rss, "anon": anon, "memory": memory, "frames": frames})
+                     "collisions": dict(collisions), "rss": rss, "anon": anon, "memory": memory, "frames": frames,
+                     "sensor_models": _models_digest(models, agents, spec)})
             if bar is not None:
                 n_acc = sum(m.n_accepted for m in pipeline.merges)
                 # Scans processed per robot as of the last exchange (the workers are asked only then).
@@ -349,6 +354,22 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
         anon_rss_mb=anon, memory=memory, resumed_at_step=start_step if saved is not None else None,
         checkpoints_written=0 if checkpoints is None else checkpoints.n_saved,
     )
+
+
+def _models_digest(models, agents, spec) -> str:
+    """What each robot's sensor model makes of one fixed scan: equal for the same
+    models, different for a model retrained in place (the run options name only
+    its folder)."""
+    import hashlib
+
+    n = spec.n_beams
+    ranges = np.linspace(spec.min_range_m, spec.max_range_m, n + 2, dtype=np.float32)[1:-1]
+    intens = np.linspace(0.0, 4000.0, n, dtype=np.float32)
+    h = hashlib.sha1()
+    for a in agents:
+        model = models[a] if isinstance(models, dict) else models
+        h.update(np.asarray(model.correct(ranges, intens), dtype=np.float32).tobytes())
+    return h.hexdigest()
 
 
 def _check_replay(path, saved: dict, agents, infos: dict, collisions: dict) -> None:

@@ -245,3 +245,25 @@ def test_ctrl_c_says_how_to_resume(tmp_path, capsys, monkeypatch):
     assert main([*opts, "--resume"]) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["run"]["resumed_at_step"] == 25 and metrics["run"]["steps"] == 60
+
+
+def test_resume_refuses_a_model_retrained_in_place(tmp_path):
+    """The options name the model's folder only: a model changed there is caught by what it outputs."""
+    import shutil
+
+    from cslam.sensor_model import DEFAULT_MODEL_DIR
+
+    model = tmp_path / "model"
+    shutil.copytree(DEFAULT_MODEL_DIR, model)
+    cfg = RunConfig(**{**BASE, "ann": str(model)}, workers="local")
+    out = tmp_path / "run"
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(out, 0.0, run_identity(cfg), n=1))
+    # The same model: resumed (and stopped again at its next checkpoint).
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(out, 0.0, run_identity(cfg), n=1), resume=True)
+    conf = json.loads((model / "config.json").read_text())
+    conf["target_scale_m"] *= 1.01
+    (model / "config.json").write_text(json.dumps(conf))
+    with pytest.raises(InputError, match="the sensor models .* correct ranges otherwise"):
+        simulate(cfg, progress=False, checkpoints=RunCheckpoints(out, 0.0, run_identity(cfg)), resume=True)
