@@ -285,6 +285,10 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             collisions[a] += int(bool(step_infos[a].get("collision", False)))
         return obs, step_infos, t
 
+    def done() -> bool:
+        """The run ends after this step: every robot gone, or every route driven."""
+        return not env.agents or (cfg.steps is None and all(followers[a].done for a in env.agents))
+
     try:
         saved = checkpoints.load() if (resume and checkpoints is not None) else None
         if resume and checkpoints is not None and saved is None:
@@ -307,7 +311,9 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             steps = start_step  # what the run reports if no step is left to do
             if bar is not None:
                 bar.update(start_step)
-        for steps in range(start_step + 1, max_steps + 1):
+        # A checkpoint taken at the step the run ended on leaves nothing to simulate.
+        first = max_steps + 1 if saved is not None and done() else start_step + 1
+        for steps in range(first, max_steps + 1):
             obs, infos, t = advance()
             positions = {a: infos[a]["pose"][:2] for a in obs}  # for the radio's range only
             exchanges = pipeline.n_exchanges
@@ -335,9 +341,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
                 bar.set_postfix_str(f"t={t:.0f}s scans={scans} merges={len(pipeline.merges)} accepted={n_acc}",
                                     refresh=False)
                 bar.update(1)
-            if not env.agents:
-                break
-            if cfg.steps is None and all(followers[a].done for a in env.agents):
+            if done():
                 break
         result = pipeline.finish(t)
     finally:

@@ -141,6 +141,21 @@ def test_stopped_at_its_last_exchange(tmp_path):
     assert _comparable(evaluate(data)) == ref
 
 
+def test_stopped_at_the_step_its_routes_ended(tmp_path):
+    """A checkpoint at the step every route was driven: the resumed run ends there too."""
+    base = {k: v for k, v in BASE.items() if k not in ("steps", "link", "faults")}
+    ref_data = simulate(RunConfig(**base, workers="local"), progress=False)
+    # One exchange, at the run's last step (the same sim time in every run of this seed).
+    cfg = RunConfig(**{**base, "merge_every_s": ref_data.sim_time_s}, workers="local")
+    ref = simulate(cfg, progress=False)
+    assert ref.steps == ref_data.steps and ref.steps < 1200  # ended by the routes, not by max_duration_s
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
+    data = simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+    assert data.resumed_at_step == ref.steps and data.steps == ref.steps
+    assert _comparable(evaluate(data)) == _comparable(evaluate(ref))
+
+
 def test_resume_refuses_another_run(tmp_path):
     cfg = RunConfig(**BASE, workers="local")
     with pytest.raises(_Crash):
