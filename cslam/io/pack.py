@@ -60,7 +60,7 @@ def pack(obj: Any, arrays: dict[str, np.ndarray], _memo: dict | None = None) -> 
     if dataclasses.is_dataclass(obj) and _types().get(name) is type(obj):
         if id(obj) in memo:
             return {"__ref__": memo[id(obj)][0]}
-        ref = sum(1 for key, _ in memo.values() if isinstance(key, int))
+        ref = memo["n_objects"] = memo.get("n_objects", 0) + 1
         memo[id(obj)] = (ref, obj)
         return {"__dc__": name, "ref": ref, "fields": {f.name: pack(getattr(obj, f.name), arrays, memo)
                                                        for f in dataclasses.fields(obj)}}

@@ -64,6 +64,17 @@ def _outputs(tmp: Path, data) -> tuple[dict, list[Path]]:
     return metrics, write_outputs(tmp, data, metrics)
 
 
+def _stop_after(out: Path, cfg: RunConfig, n: int, *, resume: bool = False) -> None:
+    """Run `cfg` into `out` until its n-th checkpoint, then stop it as a crash would."""
+    with pytest.raises(_Crash):
+        simulate(cfg, progress=False, checkpoints=CrashAfter(out, 0.0, run_identity(cfg), n=n), resume=resume)
+
+
+def _resume(out: Path, cfg: RunConfig):
+    """Resume the run stopped in `out`."""
+    return simulate(cfg, progress=False, checkpoints=RunCheckpoints(out, 0.0, run_identity(cfg)), resume=True)
+
+
 def test_pack_round_trip():
     m = OccupancyMap(np.arange(12, dtype=np.float32).reshape(3, 4), 0.05, (1.5, -2.0))
     snap = Snapshot(m, np.array([1.0, 2.0, 0.5]), 10, 4, 0.01, {"rss_mb": 12.5})
@@ -109,13 +120,12 @@ def test_resumed_run_writes_what_an_unstopped_run_writes(tmp_path, workers):
 
     out = tmp_path / "run"
     # Stopped after the 4th exchange (t = 20 s): robot_1 has failed, maps are in flight.
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(out, 0.0, run_identity(cfg), n=4))
+    _stop_after(out, cfg, 4)
     saved = RunCheckpoints(out, 0.0, run_identity(cfg)).load()
     assert saved["progress"]["steps"] == 100
     assert "robot_1" in saved["pipeline"]["finished"] and saved["pipeline"]["link"]["queue"]
 
-    data = simulate(cfg, progress=False, checkpoints=RunCheckpoints(out, 0.0, run_identity(cfg)), resume=True)
+    data = _resume(out, cfg)
     assert data.resumed_at_step == 100 and data.checkpoints_written == 2  # exchanges at 25 and 30 s
     metrics, files = _outputs(out, data)
     assert _comparable(metrics) == _comparable(ref_metrics)
@@ -134,9 +144,8 @@ def test_stopped_at_its_last_exchange(tmp_path):
     """Nothing left to simulate after the checkpoint: the resumed run only finishes."""
     cfg = RunConfig(**BASE, workers="local")
     ref = _comparable(evaluate(simulate(cfg, progress=False)))
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=6))
-    data = simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+    _stop_after(tmp_path, cfg, 6)
+    data = _resume(tmp_path, cfg)
     assert data.resumed_at_step == 150 and data.steps == 150
     assert _comparable(evaluate(data)) == ref
 
@@ -149,26 +158,23 @@ def test_stopped_at_the_step_its_routes_ended(tmp_path):
     cfg = RunConfig(**{**base, "merge_every_s": ref_data.sim_time_s}, workers="local")
     ref = simulate(cfg, progress=False)
     assert ref.steps == ref_data.steps and ref.steps < 1200  # ended by the routes, not by max_duration_s
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
-    data = simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+    _stop_after(tmp_path, cfg, 1)
+    data = _resume(tmp_path, cfg)
     assert data.resumed_at_step == ref.steps and data.steps == ref.steps
     assert _comparable(evaluate(data)) == _comparable(evaluate(ref))
 
 
 def test_resume_refuses_another_run(tmp_path):
     cfg = RunConfig(**BASE, workers="local")
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
+    _stop_after(tmp_path, cfg, 1)
     other = RunConfig(**{**BASE, "seed": 6}, workers="local")
     with pytest.raises(InputError, match=r"checkpoint\.npz: checkpoint made with another run_config"):
-        simulate(other, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(other)), resume=True)
+        _resume(tmp_path, other)
 
 
 def test_resume_refuses_a_replay_that_lands_elsewhere(tmp_path):
     cfg = RunConfig(**BASE, workers="local")
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
+    _stop_after(tmp_path, cfg, 1)
     path = tmp_path / "checkpoint.npz"
     header, arrays = read(path, FORMAT, run_identity(cfg))
     runner = unpack(header["state"]["runner"], arrays)
@@ -176,17 +182,16 @@ def test_resume_refuses_a_replay_that_lands_elsewhere(tmp_path):
     header["state"]["runner"] = pack(runner, arrays)
     write(path, header, arrays)
     with pytest.raises(InputError, match="replaying the simulation to the checkpoint's step gives other true poses"):
-        simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+        _resume(tmp_path, cfg)
 
 
 def test_truncated_checkpoint_is_refused_by_name(tmp_path):
     cfg = RunConfig(**BASE, workers="local")
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(tmp_path, 0.0, run_identity(cfg), n=1))
+    _stop_after(tmp_path, cfg, 1)
     path = tmp_path / "checkpoint.npz"
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     with pytest.raises(InputError, match=r"checkpoint\.npz: not a readable checkpoint"):
-        simulate(cfg, progress=False, checkpoints=RunCheckpoints(tmp_path, 0.0, run_identity(cfg)), resume=True)
+        _resume(tmp_path, cfg)
 
 
 def test_cli_killed_run_resumes(tmp_path):
@@ -272,13 +277,11 @@ def test_resume_refuses_a_model_retrained_in_place(tmp_path):
     shutil.copytree(DEFAULT_MODEL_DIR, model)
     cfg = RunConfig(**{**BASE, "ann": str(model)}, workers="local")
     out = tmp_path / "run"
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(out, 0.0, run_identity(cfg), n=1))
+    _stop_after(out, cfg, 1)
     # The same model: resumed (and stopped again at its next checkpoint).
-    with pytest.raises(_Crash):
-        simulate(cfg, progress=False, checkpoints=CrashAfter(out, 0.0, run_identity(cfg), n=1), resume=True)
+    _stop_after(out, cfg, 1, resume=True)
     conf = json.loads((model / "config.json").read_text())
     conf["target_scale_m"] *= 1.01
     (model / "config.json").write_text(json.dumps(conf))
     with pytest.raises(InputError, match="the sensor models .* correct ranges otherwise"):
-        simulate(cfg, progress=False, checkpoints=RunCheckpoints(out, 0.0, run_identity(cfg)), resume=True)
+        _resume(out, cfg)
