@@ -17,7 +17,11 @@ Parallel runs share the cores out: each pool worker's filter gets cores //
 workers numba threads (a Ray task one, the CPU Ray reserves for it), and the
 largest runs (particles x robots) start first.
 
-A worker process that dies (killed, out of memory) loses only its run: the
+A run in flight saves a `cslam run` checkpoint every minute in
+`OUT/checkpoints/<grid point>/` (removed once its row is written), so a sweep
+killed mid-run loses at most a minute of each run in flight: re-running it
+resumes them from there, with the rows they would have had. A worker
+process that dies (killed, out of memory) loses only its run: the
 rows already finished stay in `results.csv`, `run_sweep` raises
 `SweepWorkersDied` naming how many runs were lost, and re-running resumes
 with them. A run that fails with an exception is a row with status "failed"
@@ -44,6 +48,7 @@ import csv
 import itertools
 import json
 import os
+import re
 import time
 import zlib
 from collections.abc import Callable, Iterator
@@ -57,6 +62,9 @@ from cslam.errors import InputError
 from cslam.io.atomic import atomic_write
 
 KEY_COLUMNS = ["world", "robots", "particles", "ann", "seed"]
+# Runs in flight keep a checkpoint in OUT/checkpoints/<grid point>/ (`run_one`).
+CHECKPOINTS_KEY = "_checkpoints_dir"
+CHECKPOINT_EVERY_S = 60.0
 TIMING_COLUMNS = ["wall_s"]
 COLUMNS = KEY_COLUMNS + [
     "status", "error", "sim_time_s",
@@ -200,23 +208,48 @@ def _ann_name(v: str) -> str:
     return {"on": "default", "off": "none"}.get(v, v)
 
 
+def _job_folder(job: dict[str, Any]) -> str:
+    """A file name for one grid point (its key; an ANN model path made safe)."""
+    ann = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(job["ann"])).strip("_")[-40:]
+    return (f"{job['world']}_r{job['robots']}_p{job['particles']}_{ann}_{zlib.crc32(str(job['ann']).encode()):08x}"
+            f"_s{job['seed']}")
+
+
 def run_one(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any]:
-    """Run one grid point and return its results row (never raises for a failed run)."""
+    """Run one grid point and return its results row (never raises for a failed run).
+
+    With `run_overrides[CHECKPOINTS_KEY]` (a folder; `run_sweep` sets it) the run
+    saves a checkpoint there every `CHECKPOINT_EVERY_S` seconds and resumes from
+    one it finds (a sweep killed mid-run), removing it once the row is made.
+    """
     from cslam.runner import RunConfig, evaluate, simulate
 
     row: dict[str, Any] = {k: job[k] for k in KEY_COLUMNS}
     t0 = time.perf_counter()
+    checkpoints = None
     try:
         opts = {"workers": "local", **run_overrides}
+        folder = opts.pop(CHECKPOINTS_KEY, None)
         cfg = RunConfig(world=job["world"], robots=job["robots"], particles=job["particles"], ann=job["ann"],
                         seed=job["seed"], **opts)
-        m = evaluate(simulate(cfg, progress=False))
+        if folder is not None:
+            from cslam.run_checkpoint import RunCheckpoints, run_identity
+
+            checkpoints = RunCheckpoints(Path(folder) / _job_folder(job), CHECKPOINT_EVERY_S, run_identity(cfg))
+        resume = checkpoints is not None and checkpoints.path.exists()
+        m = evaluate(simulate(cfg, progress=False, checkpoints=checkpoints, resume=resume))
         row.update(_row_from_metrics(m))
         row["status"] = "ok"
         row["error"] = ""
     except Exception as exc:  # a failed run is a row, not a lost sweep
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+    if checkpoints is not None:  # the row is made, and a failed run is not re-run
+        checkpoints.remove()
+        try:
+            checkpoints.path.parent.rmdir()
+        except OSError:
+            pass
     row["wall_s"] = round(time.perf_counter() - t0, 3)
     return row
 
@@ -370,7 +403,8 @@ def run_sweep(cfg: SweepConfig, out: Path, *, backend: str = "local", workers: i
         bar = progress_bar(total=len(todo), unit="run", desc=f"sweep {cfg.name}")
     lost: list[dict[str, Any]] = []
     try:
-        for row in _execute(todo, cfg.run, backend=backend, workers=workers, address=address,
+        overrides = {**cfg.run, CHECKPOINTS_KEY: str(out / "checkpoints")}
+        for row in _execute(todo, overrides, backend=backend, workers=workers, address=address,
                             runner=runner, lost=lost):
             _append_row(results, row)
             if bar is not None:
@@ -378,6 +412,10 @@ def run_sweep(cfg: SweepConfig, out: Path, *, backend: str = "local", workers: i
     finally:
         if bar is not None:
             bar.close()
+    try:
+        (out / "checkpoints").rmdir()  # empty once every run in flight has its row
+    except OSError:
+        pass
     rows = read_results(results)
     if lost:
         raise SweepWorkersDied(lost, len(rows), lost[0].get("_cause", "unknown"))

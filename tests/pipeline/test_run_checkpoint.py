@@ -285,3 +285,38 @@ def test_resume_refuses_a_model_retrained_in_place(tmp_path):
     (model / "config.json").write_text(json.dumps(conf))
     with pytest.raises(InputError, match="the sensor models .* correct ranges otherwise"):
         _resume(out, cfg)
+
+
+def test_sweep_killed_mid_run_resumes_that_run(tmp_path, monkeypatch):
+    """A sweep stopped inside a run: re-run, it resumes the run from its checkpoint, with the same row."""
+    from cslam import sweep
+
+    cfg = sweep.SweepConfig(name="one", worlds=["lab"], robots=[2], particles=[10], ann=["none"], seeds=[5],
+                            run={"kinematic": True, "steps": 150, "merge_every_s": 5.0})
+    ref = sweep.run_sweep(cfg, tmp_path / "ref", workers=1, progress=False)
+
+    monkeypatch.setattr(sweep, "CHECKPOINT_EVERY_S", 0.0)
+    save = RunCheckpoints.save
+    saved_at = []
+
+    def save_then_stop(self, pipeline, progress, runner):
+        save(self, pipeline, progress, runner)
+        saved_at.append(progress["steps"])
+        if len(saved_at) == 3:
+            raise KeyboardInterrupt  # Ctrl-C, or a kill: nothing after this runs
+
+    monkeypatch.setattr(RunCheckpoints, "save", save_then_stop)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(cfg, out, workers=1, progress=False)
+    assert saved_at == [25, 50, 75] and sweep.read_results(out / "results.csv") == []
+    (folder,) = (out / "checkpoints").iterdir()
+    assert (folder / "checkpoint.npz").exists()
+
+    resumed = []
+    monkeypatch.setattr(RunCheckpoints, "load", lambda self, _load=RunCheckpoints.load: resumed.append(1) or _load(self))
+    rows = sweep.run_sweep(cfg, out, workers=1, progress=False)
+    assert resumed and saved_at[3] == 100  # went on from step 75, not from the start
+    assert len(rows) == 1 and rows[0]["status"] == "ok"
+    assert {k: v for k, v in rows[0].items() if k != "wall_s"} == {k: v for k, v in ref[0].items() if k != "wall_s"}
+    assert not (out / "checkpoints").exists()
