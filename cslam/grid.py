@@ -178,6 +178,11 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
     Each tile a ray enters is made private (`_writable`, a no-op for a tile the
     particle already owns), then its counts and bits are updated.
     `_tile_visits` walks the same cells and lists those `_writable` calls.
+    `_writable` is called only when the tile needs a copy: inlined by numba, each
+    call increments and decrements the reference counts of the five arrays it
+    takes (atomic), and calling it at every tile a ray enters made integration
+    1.2-1.3 times as long (measured in one process against this code: same maps
+    bit for bit; BENCHMARKS.md).
     """
     mask = (1 << shift) - 1
     x0 = int(np.floor((lx - ox) / res))
@@ -198,7 +203,9 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
         while x != x1 or y != y1:
             t_id = (y >> shift) * 65536 + (x >> shift)
             if t_id != last_t:  # a tile made private stays private for this particle
-                k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y >> shift, x >> shift)
+                k = table[y >> shift, x >> shift]
+                if k < 0 or refcount[k] != 1:  # called only to copy: see the docstring
+                    k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y >> shift, x >> shift)
                 last_t = t_id
             cy = y & mask
             cx = x & mask
@@ -215,7 +222,9 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
                 err += adx
                 y += sy
         if hit:
-            k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y1 >> shift, x1 >> shift)
+            k = table[y1 >> shift, x1 >> shift]
+            if k < 0 or refcount[k] != 1:
+                k, n_free = _writable(pool, bits, refcount, free_stack, n_free, table, y1 >> shift, x1 >> shift)
             cy = y1 & mask
             cx = x1 & mask
             pool[k, HITS, cy, cx] += 1.0
