@@ -198,15 +198,32 @@ def _add_exps(total, args, n):
     return total
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+# numba's reference counting off where it is not needed (`_score_lik`), if this
+# numba has the switch (an internal option; without it the code is the same, slower).
+try:
+    from numba.core.cpu import CPUTargetOptions as _CpuOptions
+
+    _NO_REFCOUNT = {"_nrt": False} if hasattr(_CpuOptions, "_nrt") else {}
+except ImportError:
+    _NO_REFCOUNT = {}
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", **_NO_REFCOUNT)
 def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
-               ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut):
+               ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut, args):
     """(score, log-likelihood, beams used) of a scan at robot pose (px, py, pth).
 
     `ex`, `ey` are the beam end points in the laser frame (computed once per scan),
     so a candidate pose costs one rotation per beam. Scoring stops early, returning
     beams used = -1 (and partial sums), once the score cannot reach `cut` even if
-    every remaining beam scored its maximum of 1; -inf never stops.
+    every remaining beam scored its maximum of 1; -inf never stops. `args`: a
+    buffer of EXP_CHUNK floats.
+
+    Compiled without numba's reference counting (it allocates nothing: the exp
+    buffer comes from the caller). With it, numba's inlining of `_best_d2`
+    incremented and decremented the counts of the arrays it takes at every
+    beam; without, the matcher takes 0.90-0.93 of the time, with the same
+    results bit for bit (BENCHMARKS.md, session 14).
     """
     c, s = np.cos(pth), np.sin(pth)
     lx = px + c * lo_x - s * lo_y
@@ -227,7 +244,6 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
     # exp() is a library call that stalls the beam loop (~40 % of the time once the
     # window test was cheap): arguments are gathered per chunk of beams and
     # exponentiated in a tight loop, summed in beam order.
-    args = np.empty(EXP_CHUNK)
     b = 0
     nb = ex.shape[0]
     while b < nb:
@@ -304,8 +320,9 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     already stored), n_scored the poses actually scored (not taken from the store).
     """
     cx, cy, cth = x0, y0, th0
+    exp_args = np.empty(EXP_CHUNK)
     cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                                 ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf)
+                                 ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf, exp_args)
     # `cur` is the climb's objective: the score plus the prior's pull (0.0 without it).
     cur = cur_s + (_log_prior(cx, cy, cth, prior) if use_prior else 0.0)
     n_ev = n_ev0
@@ -360,7 +377,8 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                 # A partial score stays below `cur`, and `cur` only grows: never a move.
                 cut = cur - pr - CUT_MARGIN if use_cut else -np.inf
                 sc, lk, used = _score_lik(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
-                                          ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut)
+                                          ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut,
+                                          exp_args)
                 full = used >= 0
                 n_scored += 1
             if n_ev < ev_lik.shape[0]:
@@ -428,7 +446,8 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
             else:
                 # The weight and the min_score test use the full scan at the optimum.
                 sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
-                                       ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf)
+                                       ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
+                                       np.empty(EXP_CHUNK))
                 n_sc += 1
         else:
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
@@ -495,7 +514,7 @@ def _lik_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, e
     for p in prange(poses.shape[0]):
         sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
                                lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step,
-                               -np.inf)
+                               -np.inf, np.empty(EXP_CHUNK))
         out_score[p] = sc
         out_lik[p] = lk
 

@@ -6,7 +6,7 @@ import pytest
 from cslam.bench_rbpf import cast_scan, room_segments
 from cslam.config import GridConfig, MatcherConfig
 from cslam.grid import TiledGrids, returns_of
-from cslam.matcher import ScanMatcher, _score_lik
+from cslam.matcher import EXP_CHUNK, ScanMatcher, _score_lik
 from cslam.motion import compose
 from cslam.scan import ScanSpec
 
@@ -119,17 +119,18 @@ def test_early_stop_only_when_the_score_cannot_reach_the_cut():
     for pose in TRUE + rng.normal(0, [0.1, 0.1, 0.05], (40, 3)):
         args = (g.pool, g.bits, g.tables[0], g.shift, float(g.origin[0]), float(g.origin[1]), g.res, *pose,
                 0.0, 0.0, 0.0, ex, ey, cb, sb, cfg.kernel_size, cfg.free_cell_test, cfg.sigma, cfg.lsigma, cfg.null_likelihood, 1)
-        score, lik, used = _score_lik(*args, -np.inf)
+        buf = np.empty(EXP_CHUNK)
+        score, lik, used = _score_lik(*args, -np.inf, buf)
         assert used == ex.size and 0.0 <= score <= ex.size
         for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):
-            sc_cut, _, used_cut = _score_lik(*args, cut)
+            sc_cut, _, used_cut = _score_lik(*args, cut, buf)
             if used_cut < 0:
                 stopped += 1
                 assert score < cut  # stopped: the full score is indeed below the cut
                 assert sc_cut <= score + 1e-9
             else:
                 assert sc_cut == score
-        assert _score_lik(*args, score - 1.0)[2] == ex.size  # reachable: never stopped
+        assert _score_lik(*args, score - 1.0, buf)[2] == ex.size  # reachable: never stopped
     assert stopped > 20
 
 
