@@ -222,7 +222,7 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
     Compiled without numba's reference counting (it allocates nothing: the exp
     buffer comes from the caller). With it, numba's inlining of `_best_d2`
     incremented and decremented the counts of the arrays it takes at every
-    beam; without, the matcher takes 0.90-0.93 of the time, with the same
+    beam; without, the matcher takes 0.90-0.94 of the time, with the same
     results bit for bit (BENCHMARKS.md, session 14).
     """
     c, s = np.cos(pth), np.sin(pth)
