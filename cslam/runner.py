@@ -257,10 +257,6 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
     max_steps = cfg.steps if cfg.steps is not None else int(np.ceil(cfg.max_duration_s / dt))
 
     bar = None
-    if progress:
-        from cslam.progress import progress_bar
-
-        bar = progress_bar(total=max_steps, unit="step", desc="cslam run")
     t = 0.0
     wall0 = time.perf_counter()
     wall_before = 0.0  # wall seconds of the sessions before a resume
@@ -293,6 +289,8 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
         saved = checkpoints.load() if (resume and checkpoints is not None) else None
         if resume and checkpoints is not None and saved is None:
             print(f"cslam run: no checkpoint at {checkpoints.path}: starting from the first step", file=sys.stderr)
+        # Fixed for the run (the identity names only the models' folders): one digest.
+        models_digest = _models_digest(models, agents, spec) if checkpoints is not None else None
         if saved is not None:
             start_step = int(saved["progress"]["steps"])
             print(f"cslam run: resuming from {checkpoints.path} at step {start_step} "
@@ -300,7 +298,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             for _ in range(start_step):
                 obs, infos, t = advance()
             _check_replay(checkpoints.path, saved["runner"], env.agents, infos, collisions)
-            if saved["runner"].get("sensor_models") != _models_digest(models, agents, spec):
+            if saved["runner"].get("sensor_models") != models_digest:
                 raise InputError(f"{checkpoints.path}: the sensor models (--ann) correct ranges otherwise than "
                                  f"when the checkpoint was made (a model retrained or replaced?); "
                                  f"delete it to start afresh")
@@ -309,8 +307,10 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             frames[:] = saved["runner"]["frames"]
             wall_before = float(saved["progress"]["wall_s"])
             steps = start_step  # what the run reports if no step is left to do
-            if bar is not None:
-                bar.update(start_step)
+        if progress:
+            from cslam.progress import progress_bar
+
+            bar = progress_bar(total=max_steps, initial=start_step, unit="step", desc="cslam run")
         # A checkpoint taken at the step the run ended on leaves nothing to simulate.
         first = max_steps + 1 if saved is not None and done() else start_step + 1
         for steps in range(first, max_steps + 1):
@@ -333,7 +333,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
                      "merges": len(pipeline.merges), "merges_accepted": sum(m.n_accepted for m in pipeline.merges)},
                     {"agents": list(env.agents), "pose": {a: np.asarray(infos[a]["pose"]) for a in env.agents},
                      "collisions": dict(collisions), "rss": rss, "anon": anon, "memory": memory, "frames": frames,
-                     "sensor_models": _models_digest(models, agents, spec)})
+                     "sensor_models": models_digest})
             if bar is not None:
                 n_acc = sum(m.n_accepted for m in pipeline.merges)
                 # Scans processed per robot as of the last exchange (the workers are asked only then).
