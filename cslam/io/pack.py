@@ -79,19 +79,13 @@ def unpack(tree: Any, arrays: dict[str, np.ndarray], _memo: dict | None = None) 
     if not isinstance(tree, dict):
         return tree
     if "__nd__" in tree:
-        try:
-            return arrays[tree["__nd__"]]
-        except KeyError:
-            raise ValueError(f"unpack: array {tree['__nd__']!r} missing") from None
+        return _fetch(arrays, tree["__nd__"], "array {!r} missing")
     if "__tuple__" in tree:
         return tuple(unpack(v, arrays, memo) for v in tree["__tuple__"])
     if "__map__" in tree:
         return {unpack(k, arrays, memo): unpack(v, arrays, memo) for k, v in tree["__map__"]}
     if "__ref__" in tree:
-        try:
-            return memo[tree["__ref__"]]
-        except KeyError:
-            raise ValueError(f"unpack: reference {tree['__ref__']!r} before its object") from None
+        return _fetch(memo, tree["__ref__"], "reference {!r} before its object")
     if "__dc__" in tree:
         cls = _types().get(tree["__dc__"])
         if cls is None:
@@ -100,3 +94,11 @@ def unpack(tree: Any, arrays: dict[str, np.ndarray], _memo: dict | None = None) 
         memo[tree["ref"]] = obj
         return obj
     raise ValueError(f"unpack: not a packed value: keys {sorted(tree)}")
+
+
+def _fetch(store: dict, key: Any, problem: str) -> Any:
+    """store[key], or a ValueError saying `problem` (formatted with the key)."""
+    try:
+        return store[key]
+    except KeyError:
+        raise ValueError("unpack: " + problem.format(key)) from None
