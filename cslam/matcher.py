@@ -50,7 +50,14 @@ lie in one tile (most beams); beam end points in the laser frame are computed on
 per scan. The climber does not re-score the pose it just came from nor any pose it
 scored before in the same climb (bit-equal poses come back after a step halving),
 and, when no Gaussian fit is asked for (the `optimum` proposal), stops scoring a
-candidate once the beams left cannot lift it above the current best. None of these
+candidate once the beams left cannot lift it above the current best. Then the
+candidates' beams are also taken in the order of how badly the start pose
+explains them (no hit first, then the largest distance): a losing candidate falls
+behind there first, so it is stopped after about a quarter as many beams (a third
+of the climb's beams saved, 0.74-0.78 of the time at 600 particles; BENCHMARKS.md,
+session 15). Sums in that order differ from the beam-order ones by rounding
+(~1e-13), which could turn a move only on a tie that close; the optimum's score
+and likelihood (the particle's weight) are summed in beam order again. None of these
 changes the climb's path; the window sums may differ from the cell-by-cell code
 in the last bit (the compiler's fastmath reassociation), not its outcome.
 Optionally (`climb_lskip` > 0) the climb scores only every (climb_lskip + 1)-th
@@ -278,6 +285,65 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
     return score, lik, used
 
 
+@njit(cache=True, fastmath=True, error_model="numpy", **_NO_REFCOUNT)
+def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
+                   pex, pey, pcb, psb, kernel, free_test, sigma, lsigma, null_l, cut, args, d2_out):
+    """`_score_lik` of a climb candidate, the beams taken in the climb's order.
+
+    `pex`, `pey`, `pcb`, `psb` are the (subsampled) beams in the order the climb
+    chose. The early stop is checked after every beam without a hit and after
+    every batch of exp() calls, so with the beams the start pose explained worst
+    first a losing candidate stops after about a quarter as many beams as in beam
+    order (BENCHMARKS.md, session 15). The sums run in that order too: they equal
+    `_score_lik`'s up to rounding (about 1e-13), which can turn a move only on a
+    tie that close. Each beam's squared distance goes to `d2_out` (1e30: no hit).
+    Returns (score, log-likelihood, complete); partial sums when stopped.
+    """
+    c, s = np.cos(pth), np.sin(pth)
+    lx = px + c * lo_x - s * lo_y
+    ly = py + s * lo_x + c * lo_y
+    lth = pth + lo_th
+    cl, sl = np.cos(lth), np.sin(lth)
+    inv = 1.0 / res
+    free_step = 1.4142135623730951 if free_test else 0.0
+    free_mask = np.int64(-1) if free_test else np.int64(0)
+    no_hit = null_l / lsigma
+    inv_sigma = 1.0 / sigma
+    inv_lsigma = 1.0 / lsigma
+    nb = pex.shape[0]
+    score = 0.0
+    lik = 0.0
+    n_args = 0
+    for k in range(nb):
+        phx = lx + cl * pex[k] - sl * pey[k]
+        phy = ly + sl * pex[k] + cl * pey[k]
+        dx = pcb[k] * cl - psb[k] * sl
+        dy = pcb[k] * sl + psb[k] * cl
+        gx = (phx - ox) * inv
+        gy = (phy - oy) * inv
+        ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
+        ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
+        ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
+        ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
+        best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask)
+        d2_out[k] = best
+        # Bound: the exps summed so far, plus 1 for each hit not yet exponentiated and each beam left.
+        if best < 1e29:
+            args[n_args] = -best * inv_sigma
+            n_args += 1
+            lik -= best * inv_lsigma
+            if n_args == EXP_CHUNK:
+                score = _add_exps(score, args, n_args)
+                n_args = 0
+                if score + (nb - k - 1) < cut:
+                    return score, lik, False
+        else:
+            lik += no_hit
+            if score + n_args + (nb - k - 1) < cut:
+                return score, lik, False
+    return _add_exps(score, args, n_args), lik, True
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _log_prior(x, y, th, prior):
     """The odometry prediction's pull on pose (x, y, th), in score units (<= 0).
@@ -310,7 +376,9 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     known to be lower); a pose scored before in this climb (bit for bit the same:
     after a halving, two half steps land where one full step did) takes its stored
     score; with `use_cut`, a candidate stops being scored once it cannot beat the
-    current best (its stored likelihood is then partial: no Gaussian fit then).
+    current best (its stored likelihood is then partial: no Gaussian fit then), its
+    beams taken worst-explained first (`_score_ordered`; the optimum is then scored
+    once more in beam order, not counted in n_scored).
     Evaluated poses go to ev_pose / ev_lik / ev_score / ev_full from index n_ev0 on.
     With `use_prior` the climb maximises score + `_log_prior` (the odometry
     prediction's pull, see `ScanMatcher.match`); without it the prior is 0.0 and
@@ -321,8 +389,27 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     """
     cx, cy, cth = x0, y0, th0
     exp_args = np.empty(EXP_CHUNK)
-    cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                                 ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf, exp_args)
+    if use_cut:
+        # Candidates are scored in the order of the beams the start pose explains worst
+        # (largest distance, no hit first): a losing candidate falls behind the best
+        # there first, so the early stop fires sooner (`_score_ordered`).
+        pex = np.ascontiguousarray(ex[::step])
+        pey = np.ascontiguousarray(ey[::step])
+        pcb = np.ascontiguousarray(cosb[::step])
+        psb = np.ascontiguousarray(sinb[::step])
+        d2 = np.empty(pex.shape[0])
+        cur_s, cur_l, _ = _score_ordered(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
+                                         pex, pey, pcb, psb, kernel, free_test, sigma, lsigma, null_l, -np.inf,
+                                         exp_args, d2)
+        order = np.argsort(-d2, kind="mergesort")
+        pex = pex[order]
+        pey = pey[order]
+        pcb = pcb[order]
+        psb = psb[order]
+    else:
+        cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
+                                     ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
+                                     exp_args)
     # `cur` is the climb's objective: the score plus the prior's pull (0.0 without it).
     cur = cur_s + (_log_prior(cx, cy, cth, prior) if use_prior else 0.0)
     n_ev = n_ev0
@@ -374,12 +461,16 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
             if seen >= 0:
                 sc, lk, full = ev_score[seen], ev_lik[seen], ev_full[seen]
             else:
-                # A partial score stays below `cur`, and `cur` only grows: never a move.
-                cut = cur - pr - CUT_MARGIN if use_cut else -np.inf
-                sc, lk, used = _score_lik(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y, lo_th,
-                                          ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut,
-                                          exp_args)
-                full = used >= 0
+                if use_cut:
+                    # A partial score stays below `cur`, and `cur` only grows: never a move.
+                    sc, lk, full = _score_ordered(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y,
+                                                  lo_th, pex, pey, pcb, psb, kernel, free_test, sigma, lsigma,
+                                                  null_l, cur - pr - CUT_MARGIN, exp_args, d2)
+                else:
+                    sc, lk, used = _score_lik(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y,
+                                              lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l,
+                                              step, -np.inf, exp_args)
+                    full = used >= 0
                 n_scored += 1
             if n_ev < ev_lik.shape[0]:
                 ev_pose[n_ev, 0] = tx
@@ -399,6 +490,12 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
         rounds += 1
         if not (cur > best_score or refinement < iterations) or rounds >= MAX_ROUNDS:
             break
+    if use_cut:
+        # The optimum's score and likelihood summed in beam order, as the climb in beam
+        # order has them: the particle's weight does not depend on the climb's order.
+        cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
+                                     ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
+                                     exp_args)
     return cx, cy, cth, cur_s, cur_l, n_ev, n_scored
 
 

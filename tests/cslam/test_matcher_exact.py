@@ -6,7 +6,7 @@ import pytest
 from cslam.bench_rbpf import cast_scan, room_segments
 from cslam.config import GridConfig, MatcherConfig
 from cslam.grid import TiledGrids, returns_of
-from cslam.matcher import EXP_CHUNK, ScanMatcher, _score_lik
+from cslam.matcher import EXP_CHUNK, ScanMatcher, _score_lik, _score_ordered
 from cslam.motion import compose
 from cslam.scan import ScanSpec
 
@@ -131,6 +131,39 @@ def test_early_stop_only_when_the_score_cannot_reach_the_cut():
             else:
                 assert sc_cut == score
         assert _score_lik(*args, score - 1.0, buf)[2] == ex.size  # reachable: never stopped
+    assert stopped > 20
+
+
+def test_climb_order_stops_only_below_the_cut_and_else_gives_the_beam_order_sums():
+    # The climb scores candidates with the beams the start pose explains worst
+    # first; that may stop a candidate sooner, never one that could reach the cut.
+    g, (r, c, s) = _room_map()
+    m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
+    ex, ey, cb, sb = m._beams(r, c, s)
+    cfg = m.config
+    rng = np.random.default_rng(5)
+    head = (g.pool, g.bits, g.tables[0], g.shift, float(g.origin[0]), float(g.origin[1]), g.res)
+    tail = (cfg.kernel_size, cfg.free_cell_test, cfg.sigma, cfg.lsigma, cfg.null_likelihood)
+    buf, d2 = np.empty(EXP_CHUNK), np.empty(ex.size)
+    start = TRUE + np.array([0.05, -0.04, 0.03])
+    _score_ordered(*head, *start, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, -np.inf, buf, d2)
+    order = np.argsort(-d2, kind="mergesort")
+    assert np.all(np.diff(d2[order]) <= 0) and (d2 > 1e29).any()  # no-hit beams come first
+    beams = tuple(np.ascontiguousarray(a[order]) for a in (ex, ey, cb, sb))
+    stopped = 0
+    for pose in start + rng.normal(0, [0.05, 0.05, 0.03], (40, 3)):
+        score, lik, used = _score_lik(*head, *pose, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, 1, -np.inf, buf)
+        sc, lk, complete = _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, -np.inf, buf, d2)
+        assert complete and sc == pytest.approx(score, rel=1e-12, abs=1e-9)
+        assert lk == pytest.approx(lik, rel=1e-12)
+        for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):
+            sc_cut, _, complete = _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, cut, buf, d2)
+            if not complete:
+                stopped += 1
+                assert score < cut and sc_cut <= score + 1e-9
+            else:
+                assert sc_cut == sc
+        assert _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, score - 1.0, buf, d2)[2]
     assert stopped > 20
 
 
