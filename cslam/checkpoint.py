@@ -11,12 +11,14 @@ read with `allow_pickle=False` and the scalars from a JSON header, so a
 checkpoint can hold nothing but numbers.
 
 What a checkpoint must match to be resumed (`identity`): the input (a digest of
-its readings), the configuration, the seed and the format version; anything
-else is refused with an error naming the field, never silently mixed.
+its readings), the configuration, the seed, the code (`code_digest`) and the
+format version; anything else is refused with an error naming the field, never
+silently mixed.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
@@ -47,6 +49,30 @@ def readings_digest(readings: Sequence) -> str:
     h.update(np.array([r.odom_pose for r in readings], dtype=np.float64).reshape(-1).tobytes())
     for r in readings[::_DIGEST_STRIDE]:
         h.update(np.asarray(r.ranges_m, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def code_digest() -> str:
+    """A digest of the `cslam` package's Python sources (`source_digest`), once per process.
+
+    A checkpoint records it, so that state saved by other code is not resumed
+    (a changed filter would otherwise go on from the old one's state, and the
+    run would be neither). Any edit of a source file changes it, comments too.
+    The simulator's code is not in it: `cslam run` replays the simulation and
+    checks the true poses bit for bit instead.
+    """
+    return source_digest(Path(__file__).resolve().parent)
+
+
+def source_digest(root: Path) -> str:
+    """sha1 over every `.py` file under `root`: its path relative to `root` and its bytes."""
+    root = Path(root)
+    h = hashlib.sha1()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(hashlib.sha1(path.read_bytes()).digest())
     return h.hexdigest()
 
 
@@ -102,6 +128,23 @@ def read(path: Path, fmt: int, identity: dict) -> tuple[dict, dict[str, np.ndarr
         header = json.loads(str(arrays.pop("header_json")))
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(f"{path}: not a readable checkpoint ({exc}); delete it to start afresh") from None
+    _check(path, header, fmt, identity)
+    return header, arrays
+
+
+def fits(path: Path, fmt: int, identity: dict) -> bool:
+    """Whether `read` would take the checkpoint at `path`, reading only its header
+    (a large filter's arrays are not loaded; a truncated array still fails `read`)."""
+    try:
+        with np.load(Path(path), allow_pickle=False) as z:
+            header = json.loads(str(z["header_json"]))
+        _check(Path(path), header, fmt, identity)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, InputError):
+        return False
+    return True
+
+
+def _check(path: Path, header: dict, fmt: int, identity: dict) -> None:
     if header.get("format") != fmt:
         raise InputError(f"{path}: checkpoint format {header.get('format')!r}, this version reads {fmt}")
     saved = header.get("identity", {})
@@ -111,7 +154,6 @@ def read(path: Path, fmt: int, identity: dict) -> tuple[dict, dict[str, np.ndarr
             raise InputError(f"{path}: checkpoint made with another {key} than this run "
                              f"({_short(saved.get(key))} vs {_short(identity.get(key))}); "
                              f"delete it or run without --resume")
-    return header, arrays
 
 
 def _short(value) -> str:

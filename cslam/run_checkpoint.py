@@ -29,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from cslam.checkpoint import SaveSchedule, read, write
+from cslam.checkpoint import SaveSchedule, code_digest, fits, read, write
 from cslam.errors import InputError
 from cslam.io.pack import pack, unpack
 
@@ -39,8 +39,8 @@ PROGRESS = "progress.json"
 
 
 def run_identity(cfg) -> dict:
-    """What a resume must match: every option of the run (`RunConfig`), as JSON."""
-    return {"run_config": dataclasses.asdict(cfg)}
+    """What a resume must match: every option of the run (`RunConfig`), as JSON, and the code."""
+    return {"run_config": dataclasses.asdict(cfg), "code": code_digest()}
 
 
 class RunCheckpoints(SaveSchedule):
@@ -89,6 +89,10 @@ class RunCheckpoints(SaveSchedule):
         except (KeyError, ValueError, TypeError) as exc:
             raise InputError(f"{self.path}: checkpoint does not fit this version ({exc}); "
                              f"delete it to start afresh") from None
+
+    def fits(self) -> bool:
+        """Whether there is a checkpoint and it is this run's (same options and code), from its header only."""
+        return fits(self.path, FORMAT, self.identity)
 
     def remove(self) -> None:
         """Drop the checkpoint and the progress file (the run finished: its outputs are complete)."""

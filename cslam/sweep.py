@@ -20,7 +20,9 @@ largest runs (particles x robots) start first.
 A run in flight saves a `cslam run` checkpoint every minute in
 `OUT/checkpoints/<grid point>/` (removed once its row is written), so a sweep
 killed mid-run loses at most a minute of each run in flight: re-running it
-resumes them from there, with the rows they would have had. A worker
+resumes them from there, with the rows they would have had (a checkpoint
+saved by other code, the package updated since, is dropped and its run
+starts afresh: one run never mixes two versions of the filter). A worker
 process that dies (killed, out of memory) loses only its run: the
 rows already finished stay in `results.csv`, `run_sweep` raises
 `SweepWorkersDied` naming how many runs were lost, and re-running resumes
@@ -49,6 +51,7 @@ import itertools
 import json
 import os
 import re
+import sys
 import time
 import zlib
 from collections.abc import Callable, Iterator
@@ -220,7 +223,8 @@ def run_one(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any
 
     With `run_overrides[CHECKPOINTS_KEY]` (a folder; `run_sweep` sets it) the run
     saves a checkpoint there every `CHECKPOINT_EVERY_S` seconds and resumes from
-    one it finds (a sweep killed mid-run), removing it once the row is made.
+    one it finds (a sweep killed mid-run), removing it once the row is made; one
+    of other code or options is dropped and the run starts from the beginning.
     """
     from cslam.runner import RunConfig, evaluate, simulate
 
@@ -237,6 +241,13 @@ def run_one(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any
 
             checkpoints = RunCheckpoints(Path(folder) / _job_folder(job), CHECKPOINT_EVERY_S, run_identity(cfg))
         resume = checkpoints is not None and checkpoints.path.exists()
+        if resume and not checkpoints.fits():
+            # Saved by other code or with other run options (the code was updated, or the
+            # sweep's `run:` edited, since the sweep stopped): start this run afresh.
+            print(f"cslam sweep: {checkpoints.path} is of other code or options; running {_job_folder(job)} "
+                  f"from the start", file=sys.stderr)
+            checkpoints.remove()
+            resume = False
         m = evaluate(simulate(cfg, progress=False, checkpoints=checkpoints, resume=resume))
         row.update(_row_from_metrics(m))
         row["status"] = "ok"

@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from cslam.checkpoint import Checkpoints, readings_digest
+    from cslam.checkpoint import Checkpoints, code_digest, readings_digest
     from cslam.config import get_profile, load_config
     from cslam.errors import InputError
     from cslam.io.logs import read_log
@@ -76,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
 
     if not args.no_checkpoint:
         identity = {"input": readings_digest(log.readings), "config": config.to_dict(), "seed": args.seed,
-                    "spec_beams": log.spec.n_beams}
+                    "spec_beams": log.spec.n_beams, "code": code_digest()}
 
         def write_so_far(f, progress: dict) -> None:
             t, poses = filter_trajectory(f)

@@ -102,6 +102,40 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
         checkpoint.load(path, spec, cfg, {"input": "abc", "seed": 0})
 
 
+def test_code_digest_follows_every_source_edit(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    before = checkpoint.source_digest(pkg)
+    assert checkpoint.source_digest(pkg) == before
+    (pkg / "notes.txt").write_text("not code")
+    assert checkpoint.source_digest(pkg) == before
+    (pkg / "sub" / "b.py").write_text("y = 2  # a comment\n")
+    edited = checkpoint.source_digest(pkg)
+    assert edited != before
+    (pkg / "sub" / "b.py").rename(pkg / "b.py")  # same bytes, another module
+    assert checkpoint.source_digest(pkg) not in (before, edited)
+    # The installed package's digest is of its own sources, computed once per process.
+    here = Path(checkpoint.__file__).resolve().parent
+    assert checkpoint.code_digest() == checkpoint.source_digest(here)
+
+
+def test_checkpoint_of_other_code_is_refused_by_name(tmp_path):
+    spec, cfg, t, odom, ranges = _log_and_config(particles=5)
+    f = Rbpf(spec, cfg, np.random.default_rng(0), initial_pose=odom[0])
+    f.update(odom[0], ranges[0], t[0])
+    path = tmp_path / "checkpoint.npz"
+    ident = {"input": "abc", "seed": 0, "code": checkpoint.code_digest()}
+    checkpoint.save(path, f, {**ident, "code": "0" * 40}, {"readings_done": 1})
+    assert not checkpoint.fits(path, checkpoint.FORMAT, ident)
+    with pytest.raises(InputError, match="checkpoint made with another code than this run"):
+        checkpoint.load(path, spec, cfg, ident)
+    checkpoint.save(path, f, ident, {"readings_done": 1})
+    assert checkpoint.fits(path, checkpoint.FORMAT, ident)
+    assert not checkpoint.fits(tmp_path / "none.npz", checkpoint.FORMAT, ident)
+
+
 CLF = DATA / "aces_head300.clf"
 COMMON = ["slam-log", str(CLF), "--particles", "10", "--no-progress"]
 

@@ -320,3 +320,27 @@ def test_sweep_killed_mid_run_resumes_that_run(tmp_path, monkeypatch):
     assert len(rows) == 1 and rows[0]["status"] == "ok"
     assert {k: v for k, v in rows[0].items() if k != "wall_s"} == {k: v for k, v in ref[0].items() if k != "wall_s"}
     assert not (out / "checkpoints").exists()
+
+
+def test_sweep_drops_a_checkpoint_of_other_code(tmp_path, monkeypatch, capsys):
+    """A sweep re-run after the code changed does not resume its stopped run from the old state."""
+    from cslam import sweep
+
+    cfg = sweep.SweepConfig(name="one", worlds=["lab"], robots=[2], particles=[10], ann=["none"], seeds=[5],
+                            run={"kinematic": True, "steps": 100, "merge_every_s": 5.0})
+    ref = sweep.run_sweep(cfg, tmp_path / "ref", workers=1, progress=False)
+    out = tmp_path / "run"
+    (job,) = cfg.grid()
+    folder = out / "checkpoints" / sweep._job_folder(job)
+    folder.mkdir(parents=True)
+    run_cfg = RunConfig(world="lab", robots=2, particles=10, ann="none", seed=5, workers="local", **cfg.run)
+    stale = {**run_identity(run_cfg), "code": "0" * 40}
+    write(folder / "checkpoint.npz", {"format": FORMAT, "identity": stale, "progress": {"steps": 50}, "state": {}}, {})
+    loaded = []
+    monkeypatch.setattr(RunCheckpoints, "load", lambda self: loaded.append(1))
+    rows = sweep.run_sweep(cfg, out, workers=1, progress=False)
+    assert not loaded  # started afresh, not from the stale state
+    assert "is of other code or options; running" in capsys.readouterr().err
+    assert len(rows) == 1 and rows[0]["status"] == "ok"
+    assert {k: v for k, v in rows[0].items() if k != "wall_s"} == {k: v for k, v in ref[0].items() if k != "wall_s"}
+    assert not (out / "checkpoints").exists()
