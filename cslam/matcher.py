@@ -54,8 +54,8 @@ candidate once the beams left cannot lift it above the current best. Then the
 candidates' beams are also taken in the order of how badly the start pose
 explains them (no hit first, then the largest distance): a losing candidate falls
 behind there first, so it is stopped after about a quarter as many beams (a third
-of the climb's beams saved, 0.74-0.78 of the time at 600 particles; BENCHMARKS.md,
-session 15). Sums in that order differ from the beam-order ones by rounding
+of the climb's beams saved; matcher time 0.78-0.79 on LDS scans, 0.84-0.85 on SICK
+scans; BENCHMARKS.md, session 15). Sums in that order differ from the beam-order ones by rounding
 (~1e-13), which could turn a move only on a tie that close; the optimum's score
 and likelihood (the particle's weight) are summed in beam order again. None of these
 changes the climb's path; the window sums may differ from the cell-by-cell code

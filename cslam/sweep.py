@@ -224,7 +224,8 @@ def run_one(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any
     With `run_overrides[CHECKPOINTS_KEY]` (a folder; `run_sweep` sets it) the run
     saves a checkpoint there every `CHECKPOINT_EVERY_S` seconds and resumes from
     one it finds (a sweep killed mid-run), removing it once the row is made; one
-    of other code or options is dropped and the run starts from the beginning.
+    of other code or options, or unreadable, is dropped and the run starts from
+    the beginning.
     """
     from cslam.runner import RunConfig, evaluate, simulate
 
@@ -242,10 +243,10 @@ def run_one(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[str, Any
             checkpoints = RunCheckpoints(Path(folder) / _job_folder(job), CHECKPOINT_EVERY_S, run_identity(cfg))
         resume = checkpoints is not None and checkpoints.path.exists()
         if resume and not checkpoints.fits():
-            # Saved by other code or with other run options (the code was updated, or the
-            # sweep's `run:` edited, since the sweep stopped): start this run afresh.
-            print(f"cslam sweep: {checkpoints.path} is of other code or options; running {_job_folder(job)} "
-                  f"from the start", file=sys.stderr)
+            # Saved by other code (updated since the sweep stopped), or unreadable: nobody
+            # to ask here, and starting this run afresh is always right.
+            print(f"cslam sweep: {checkpoints.path} is of other code or options, or unreadable; running "
+                  f"{_job_folder(job)} from the start", file=sys.stderr)
             checkpoints.remove()
             resume = False
         m = evaluate(simulate(cfg, progress=False, checkpoints=checkpoints, resume=resume))

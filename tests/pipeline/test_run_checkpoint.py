@@ -340,7 +340,7 @@ def test_sweep_drops_a_checkpoint_of_other_code(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(RunCheckpoints, "load", lambda self: loaded.append(1))
     rows = sweep.run_sweep(cfg, out, workers=1, progress=False)
     assert not loaded  # started afresh, not from the stale state
-    assert "is of other code or options; running" in capsys.readouterr().err
+    assert "is of other code or options, or unreadable; running" in capsys.readouterr().err
     assert len(rows) == 1 and rows[0]["status"] == "ok"
     assert {k: v for k, v in rows[0].items() if k != "wall_s"} == {k: v for k, v in ref[0].items() if k != "wall_s"}
     assert not (out / "checkpoints").exists()
