@@ -193,6 +193,27 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
     return best
 
 
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step, kernel,
+             free_mask):
+    """`_best_d2` of one beam: end point (bex, bey) and direction (bcb, bsb) in the laser
+    frame, the laser at (lx, ly) turned by (cl, sl) = cos, sin of its heading."""
+    phx = lx + cl * bex - sl * bey
+    phy = ly + sl * bex + cl * bey
+    dx = bcb * cl - bsb * sl
+    dy = bcb * sl + bsb * cl
+    # Map coordinates are positive inside the grid, so int() is floor there.
+    gx = (phx - ox) * inv
+    gy = (phy - oy) * inv
+    # floor() by truncation of a shifted value: exact for gx > -FLOOR_SHIFT, and any
+    # cell further out is outside the grid either way.
+    ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
+    ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
+    ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
+    ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
+    return _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask)
+
+
 @njit(cache=True, error_model="numpy")
 def _add_exps(total, args, n):
     """total + exp(args[0]) + ... + exp(args[n - 1]), added in that order.
@@ -259,20 +280,8 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
         n_args = 0
         b_end = min(b + EXP_CHUNK * step, nb)
         while b < b_end:
-            phx = lx + cl * ex[b] - sl * ey[b]
-            phy = ly + sl * ex[b] + cl * ey[b]
-            dx = cosb[b] * cl - sinb[b] * sl
-            dy = cosb[b] * sl + sinb[b] * cl
-            # Map coordinates are positive inside the grid, so int() is floor there.
-            gx = (phx - ox) * inv
-            gy = (phy - oy) * inv
-            # floor() by truncation of a shifted value: exact for gx > -FLOOR_SHIFT, and any
-            # cell further out is outside the grid either way.
-            ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
-            ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
-            ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
-            ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-            best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask)
+            best = _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, ex[b], ey[b], cosb[b],
+                            sinb[b], free_step, kernel, free_mask)
             used += 1
             b += step
             if best < 1e29:
@@ -315,17 +324,8 @@ def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_
     lik = 0.0
     n_args = 0
     for k in range(nb):
-        phx = lx + cl * pex[k] - sl * pey[k]
-        phy = ly + sl * pex[k] + cl * pey[k]
-        dx = pcb[k] * cl - psb[k] * sl
-        dy = pcb[k] * sl + psb[k] * cl
-        gx = (phx - ox) * inv
-        gy = (phy - oy) * inv
-        ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
-        ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
-        ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
-        ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-        best = _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask)
+        best = _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, pex[k], pey[k], pcb[k], psb[k],
+                        free_step, kernel, free_mask)
         d2_out[k] = best
         # Bound: the exps summed so far, plus 1 for each hit not yet exponentiated and each beam left.
         if best < 1e29:

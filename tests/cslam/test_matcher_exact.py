@@ -109,6 +109,23 @@ def test_fit_by_default_only_for_the_gaussian_proposal(proposal, fitted):
     assert np.isfinite(res.cov).all() == fitted
 
 
+def _stops_only_below_the_cut(score_at, score: float) -> int:
+    """Scores a pose at cuts around its full `score` (`score_at(cut)` -> (score, complete));
+    a stop must be below the cut, a complete score the uncut one. Returns the stops."""
+    full = score_at(-np.inf)[0]
+    stopped = 0
+    for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):
+        sc_cut, complete = score_at(cut)
+        if not complete:
+            stopped += 1
+            assert score < cut  # stopped: the full score is indeed below the cut
+            assert sc_cut <= score + 1e-9
+        else:
+            assert sc_cut == full
+    assert score_at(score - 1.0)[1]  # reachable: never stopped
+    return stopped
+
+
 def test_early_stop_only_when_the_score_cannot_reach_the_cut():
     g, (r, c, s) = _room_map()
     m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
@@ -122,15 +139,13 @@ def test_early_stop_only_when_the_score_cannot_reach_the_cut():
         buf = np.empty(EXP_CHUNK)
         score, lik, used = _score_lik(*args, -np.inf, buf)
         assert used == ex.size and 0.0 <= score <= ex.size
-        for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):
-            sc_cut, _, used_cut = _score_lik(*args, cut, buf)
-            if used_cut < 0:
-                stopped += 1
-                assert score < cut  # stopped: the full score is indeed below the cut
-                assert sc_cut <= score + 1e-9
-            else:
-                assert sc_cut == score
-        assert _score_lik(*args, score - 1.0, buf)[2] == ex.size  # reachable: never stopped
+
+        def at(cut):
+            sc, _, used = _score_lik(*args, cut, buf)
+            assert used in (-1, ex.size)
+            return sc, used >= 0
+
+        stopped += _stops_only_below_the_cut(at, score)
     assert stopped > 20
 
 
@@ -156,14 +171,8 @@ def test_climb_order_stops_only_below_the_cut_and_else_gives_the_beam_order_sums
         sc, lk, complete = _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, -np.inf, buf, d2)
         assert complete and sc == pytest.approx(score, rel=1e-12, abs=1e-9)
         assert lk == pytest.approx(lik, rel=1e-12)
-        for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):
-            sc_cut, _, complete = _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, cut, buf, d2)
-            if not complete:
-                stopped += 1
-                assert score < cut and sc_cut <= score + 1e-9
-            else:
-                assert sc_cut == sc
-        assert _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, score - 1.0, buf, d2)[2]
+        stopped += _stops_only_below_the_cut(
+            lambda cut: _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, cut, buf, d2)[::2], score)
     assert stopped > 20
 
 
