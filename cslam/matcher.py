@@ -194,6 +194,14 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _laser_at(px, py, pth, lo_x, lo_y, lo_th):
+    """(x, y, cos, sin of the heading) of the laser, mounted at (lo_x, lo_y, lo_th), at robot pose (px, py, pth)."""
+    c, s = np.cos(pth), np.sin(pth)
+    lth = pth + lo_th
+    return px + c * lo_x - s * lo_y, py + s * lo_x + c * lo_y, np.cos(lth), np.sin(lth)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step, kernel,
              free_mask):
     """`_best_d2` of one beam: end point (bex, bey) and direction (bcb, bsb) in the laser
@@ -253,11 +261,7 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
     beam; without, the matcher takes 0.90-0.94 of the time, with the same
     results bit for bit (BENCHMARKS.md, session 14).
     """
-    c, s = np.cos(pth), np.sin(pth)
-    lx = px + c * lo_x - s * lo_y
-    ly = py + s * lo_x + c * lo_y
-    lth = pth + lo_th
-    cl, sl = np.cos(lth), np.sin(lth)
+    lx, ly, cl, sl = _laser_at(px, py, pth, lo_x, lo_y, lo_th)
     inv = 1.0 / res
     # GMapping's free-cell ratio, in cells; with a zero step the offsets come out 0 exactly.
     free_step = 1.4142135623730951 if free_test else 0.0
@@ -308,11 +312,7 @@ def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_
     tie that close. Each beam's squared distance goes to `d2_out` (1e30: no hit).
     Returns (score, log-likelihood, complete); partial sums when stopped.
     """
-    c, s = np.cos(pth), np.sin(pth)
-    lx = px + c * lo_x - s * lo_y
-    ly = py + s * lo_x + c * lo_y
-    lth = pth + lo_th
-    cl, sl = np.cos(lth), np.sin(lth)
+    lx, ly, cl, sl = _laser_at(px, py, pth, lo_x, lo_y, lo_th)
     inv = 1.0 / res
     free_step = 1.4142135623730951 if free_test else 0.0
     free_mask = np.int64(-1) if free_test else np.int64(0)
