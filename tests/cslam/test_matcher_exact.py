@@ -126,16 +126,23 @@ def _stops_only_below_the_cut(score_at, score: float) -> int:
     return stopped
 
 
-def test_early_stop_only_when_the_score_cannot_reach_the_cut():
+def _kernel_args():
+    """The room map's scan as the scoring kernels take it: the map's arguments
+    (before the pose), the beams (ex, ey, cos, sin) and the matcher's (after them)."""
     g, (r, c, s) = _room_map()
     m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
-    ex, ey, cb, sb = m._beams(r, c, s)
     cfg = m.config
+    head = (g.pool, g.bits, g.tables[0], g.shift, float(g.origin[0]), float(g.origin[1]), g.res)
+    tail = (cfg.kernel_size, cfg.free_cell_test, cfg.sigma, cfg.lsigma, cfg.null_likelihood)
+    return head, m._beams(r, c, s), tail
+
+
+def test_early_stop_only_when_the_score_cannot_reach_the_cut():
+    head, (ex, ey, cb, sb), tail = _kernel_args()
     rng = np.random.default_rng(4)
     stopped = 0
     for pose in TRUE + rng.normal(0, [0.1, 0.1, 0.05], (40, 3)):
-        args = (g.pool, g.bits, g.tables[0], g.shift, float(g.origin[0]), float(g.origin[1]), g.res, *pose,
-                0.0, 0.0, 0.0, ex, ey, cb, sb, cfg.kernel_size, cfg.free_cell_test, cfg.sigma, cfg.lsigma, cfg.null_likelihood, 1)
+        args = (*head, *pose, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, 1)
         buf = np.empty(EXP_CHUNK)
         score, lik, used = _score_lik(*args, -np.inf, buf)
         assert used == ex.size and 0.0 <= score <= ex.size
@@ -152,13 +159,8 @@ def test_early_stop_only_when_the_score_cannot_reach_the_cut():
 def test_climb_order_stops_only_below_the_cut_and_else_gives_the_beam_order_sums():
     # The climb scores candidates with the beams the start pose explains worst
     # first; that may stop a candidate sooner, never one that could reach the cut.
-    g, (r, c, s) = _room_map()
-    m = ScanMatcher(MatcherConfig(max_urange_m=8.0))
-    ex, ey, cb, sb = m._beams(r, c, s)
-    cfg = m.config
+    head, (ex, ey, cb, sb), tail = _kernel_args()
     rng = np.random.default_rng(5)
-    head = (g.pool, g.bits, g.tables[0], g.shift, float(g.origin[0]), float(g.origin[1]), g.res)
-    tail = (cfg.kernel_size, cfg.free_cell_test, cfg.sigma, cfg.lsigma, cfg.null_likelihood)
     buf, d2 = np.empty(EXP_CHUNK), np.empty(ex.size)
     start = TRUE + np.array([0.05, -0.04, 0.03])
     _score_ordered(*head, *start, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, -np.inf, buf, d2)
