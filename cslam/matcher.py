@@ -202,6 +202,15 @@ def _laser_at(px, py, pth, lo_x, lo_y, lo_th):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _score_constants(res, free_test, sigma, lsigma, null_l):
+    """(1 / res, free step in cells, free-cell mask, no-hit log-likelihood, 1 / sigma, 1 / lsigma) of a score."""
+    # GMapping's free-cell ratio, in cells; with a zero step the offsets come out 0 exactly.
+    free_step = 1.4142135623730951 if free_test else 0.0
+    free_mask = np.int64(-1) if free_test else np.int64(0)
+    return 1.0 / res, free_step, free_mask, null_l / lsigma, 1.0 / sigma, 1.0 / lsigma
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step, kernel,
              free_mask):
     """`_best_d2` of one beam: end point (bex, bey) and direction (bcb, bsb) in the laser
@@ -262,13 +271,7 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
     results bit for bit (BENCHMARKS.md, session 14).
     """
     lx, ly, cl, sl = _laser_at(px, py, pth, lo_x, lo_y, lo_th)
-    inv = 1.0 / res
-    # GMapping's free-cell ratio, in cells; with a zero step the offsets come out 0 exactly.
-    free_step = 1.4142135623730951 if free_test else 0.0
-    free_mask = np.int64(-1) if free_test else np.int64(0)
-    no_hit = null_l / lsigma
-    inv_sigma = 1.0 / sigma
-    inv_lsigma = 1.0 / lsigma
+    inv, free_step, free_mask, no_hit, inv_sigma, inv_lsigma = _score_constants(res, free_test, sigma, lsigma, null_l)
     score = 0.0
     lik = 0.0
     used = 0
@@ -313,12 +316,7 @@ def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_
     Returns (score, log-likelihood, complete); partial sums when stopped.
     """
     lx, ly, cl, sl = _laser_at(px, py, pth, lo_x, lo_y, lo_th)
-    inv = 1.0 / res
-    free_step = 1.4142135623730951 if free_test else 0.0
-    free_mask = np.int64(-1) if free_test else np.int64(0)
-    no_hit = null_l / lsigma
-    inv_sigma = 1.0 / sigma
-    inv_lsigma = 1.0 / lsigma
+    inv, free_step, free_mask, no_hit, inv_sigma, inv_lsigma = _score_constants(res, free_test, sigma, lsigma, null_l)
     nb = pex.shape[0]
     score = 0.0
     lik = 0.0
