@@ -57,7 +57,9 @@ behind there first, so it is stopped after about a quarter as many beams (a thir
 of the climb's beams saved; matcher time 0.78-0.79 on LDS scans, 0.84-0.85 on SICK
 scans; BENCHMARKS.md, session 15). Sums in that order differ from the beam-order ones by rounding
 (~1e-13), which could turn a move only on a tie that close; the optimum's score
-and likelihood (the particle's weight) are summed in beam order again. None of these
+and likelihood (the particle's weight) are summed in beam order again, from the
+distances its scoring stored (no second window search: 0.94-0.96 of the time on
+LDS scans; BENCHMARKS.md, session 16). None of these
 changes the climb's path; the window sums may differ from the cell-by-cell code
 in the last bit (the compiler's fastmath reassociation), not its outcome.
 Optionally (`climb_lskip` > 0) the climb scores only every (climb_lskip + 1)-th
@@ -342,6 +344,38 @@ def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_
     return _add_exps(score, args, n_args), lik, True
 
 
+@njit(cache=True, fastmath=True, error_model="numpy", **_NO_REFCOUNT)
+def _sums_in_beam_order(d2, order, sigma, lsigma, null_l, args, d2_beam):
+    """(score, log-likelihood) that `_score_lik` gives a pose whose beams' squared
+    distances are `d2`, stored in the climb's order (`d2[k]` is beam `order[k]`'s);
+    `d2_beam` is a buffer of their size.
+
+    The same arithmetic in the same (beam) order as `_score_lik`: the same sums, bit
+    for bit, without searching the windows again.
+    """
+    _inv, _free_step, _free_mask, no_hit, inv_sigma, inv_lsigma = _score_constants(1.0, False, sigma, lsigma, null_l)
+    nb = d2.shape[0]
+    for k in range(nb):
+        d2_beam[order[k]] = d2[k]
+    score = 0.0
+    lik = 0.0
+    n_args = 0
+    for b in range(nb):
+        best = d2_beam[b]
+        if best < 1e29:
+            args[n_args] = -best * inv_sigma
+            n_args += 1
+            lik -= best * inv_lsigma
+        else:
+            lik += no_hit
+        # exp() batches of the same beams as `_score_lik`'s: the compiler may split a
+        # batch's sum, so other batches could round otherwise.
+        if (b + 1) % EXP_CHUNK == 0 or b == nb - 1:
+            score = _add_exps(score, args, n_args)
+            n_args = 0
+    return score, lik
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _log_prior(x, y, th, prior):
     """The odometry prediction's pull on pose (x, y, th), in score units (<= 0).
@@ -375,8 +409,9 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     after a halving, two half steps land where one full step did) takes its stored
     score; with `use_cut`, a candidate stops being scored once it cannot beat the
     current best (its stored likelihood is then partial: no Gaussian fit then), its
-    beams taken worst-explained first (`_score_ordered`; the optimum is then scored
-    once more in beam order, not counted in n_scored).
+    beams taken worst-explained first (`_score_ordered`; the optimum's score and
+    likelihood are then summed in beam order from the distances its scoring stored,
+    `_sums_in_beam_order`).
     Evaluated poses go to ev_pose / ev_lik / ev_score / ev_full from index n_ev0 on.
     With `use_prior` the climb maximises score + `_log_prior` (the odometry
     prediction's pull, see `ScanMatcher.match`); without it the prior is 0.0 and
@@ -387,6 +422,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     """
     cx, cy, cth = x0, y0, th0
     exp_args = np.empty(EXP_CHUNK)
+    known = True  # with use_cut: d2_cur holds the current pose's distances
     if use_cut:
         # Candidates are scored in the order of the beams the start pose explains worst
         # (largest distance, no hit first): a losing candidate falls behind the best
@@ -404,6 +440,9 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
         pey = pey[order]
         pcb = pcb[order]
         psb = psb[order]
+        # The current pose's distances, in the climb's order: its beam-order sums come
+        # from them at the end, without scoring it again.
+        d2_cur = d2[order]
     else:
         cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
                                      ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
@@ -482,6 +521,11 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                 cur = sc + pr
                 bx, by, bth, bs, bl = tx, ty, tth, sc, lk
                 moved = m
+                if use_cut:
+                    if seen >= 0:
+                        known = False  # not reached: a pose scored before is below `cur`
+                    else:
+                        d2, d2_cur = d2_cur, d2
         cx, cy, cth, cur_s, cur_l = bx, by, bth, bs, bl
         # Moves come in opposite pairs (0, 1), (2, 3), (4, 5).
         came_from = moved ^ 1 if moved >= 0 else -1
@@ -491,9 +535,12 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     if use_cut:
         # The optimum's score and likelihood summed in beam order, as the climb in beam
         # order has them: the particle's weight does not depend on the climb's order.
-        cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                                     ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
-                                     exp_args)
+        if known:
+            cur_s, cur_l = _sums_in_beam_order(d2_cur, order, sigma, lsigma, null_l, exp_args, np.empty(d2.shape[0]))
+        else:
+            cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
+                                         ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
+                                         exp_args)
     return cx, cy, cth, cur_s, cur_l, n_ev, n_scored
 
 

@@ -102,6 +102,22 @@ def test_fit_off_gives_the_same_optimum_with_fewer_poses_scored():
     assert np.isfinite(full.cov).all() and np.all(np.linalg.eigvalsh(full.cov) > -1e-12)
 
 
+@pytest.mark.parametrize("free_cell_test, prior_weight", [(False, 0.0), (True, 4.0)])
+def test_climb_weight_is_the_optimum_s_own_score_bit_for_bit(free_cell_test, prior_weight):
+    # Without the fit the optimum's score and likelihood are summed from the distances
+    # the climb stored, not by scoring it again: they must be those of the climb that
+    # scores every candidate in beam order (the fit's), bit for bit.
+    g, (r, c, s) = _room_map(n_particles=8)
+    m = ScanMatcher(MatcherConfig(max_urange_m=8.0, free_cell_test=free_cell_test, odom_prior_weight=prior_weight))
+    starts = _starts(8, seed=3)
+    pred = {"prediction": TRUE + np.zeros((8, 3)), "prediction_std": np.array([0.05, 0.05, 0.03])}
+    fast = m.match(g, starts, r, c, s, fit=False, **pred)
+    full = m.match(g, starts, r, c, s, fit=True, **pred)
+    assert np.all(np.abs(fast.poses - starts).max(axis=1) > 1e-3)  # every climb moved
+    assert np.array_equal(fast.poses, full.poses)
+    assert np.array_equal(fast.score, full.score) and np.array_equal(fast.log_lik, full.log_lik)
+
+
 @pytest.mark.parametrize("proposal, fitted", [("optimum", False), ("gaussian", True)])
 def test_fit_by_default_only_for_the_gaussian_proposal(proposal, fitted):
     g, (r, c, s) = _room_map(n_particles=2)
