@@ -7,7 +7,16 @@ any ParallelEnv that keeps the contract can feed it. Ground truth never enters.
     for each env step:
         ranges = sensor_model.correct(scans, intensities)   # ANN, identity when off
         each robot's SLAM worker <- (odom, ranges, t)       # own process, never waits
-        every merge_every_s of sim time: merge the latest maps
+        every merge_every_s of sim time: ask every worker for its map
+        once every map asked for has come: merge them
+
+A robot's filter does not wait for the others at an exchange: the simulation
+goes on feeding every worker while the maps are on their way (at most
+`PipelineConfig.exchanges_in_flight` exchanges), and the merge happens once the
+slowest robot's map has come. Each map is that robot's after the readings up to
+the exchange, so the merges are those of a run that stopped every worker there
+(and runs stay deterministic); the workers no longer idle at every exchange
+while the slowest one catches up and the merge runs.
 
 A robot whose agent leaves the env (failure, termination) is finished: its map
 so far stays in every later merge.
@@ -30,6 +39,16 @@ import numpy as np
 from cslam.scan import ScanSpec
 from cslam.worker import LocalSlamWorker, ProcessSlamWorker, SlamResult, Snapshot, WorkerDied
 
+@dataclass
+class _Exchange:
+    """An exchange asked for and not yet merged: its time, the robots' positions
+    then (the link's range), and the maps that have come so far."""
+
+    t: float
+    positions: dict
+    asked: list
+    maps: dict = field(default_factory=dict)
+
 
 @dataclass
 class PipelineConfig:
@@ -41,12 +60,18 @@ class PipelineConfig:
         workers: "process" (one worker process per robot) or "local" (in-process, for tests).
         link: the map-sharing link from each robot to the merger, which runs on
             the reference robot (the first agent); None is a perfect link.
+        exchanges_in_flight: exchanges whose maps may still be on their way when the
+            next is due; then the simulation waits for the oldest. Two leave every
+            worker two exchanges' readings queued, so a robot whose filter runs
+            ahead does not idle while another catches up; 0 merges each exchange in
+            the step it is due (as for `--gif`, whose frames are the exchanges' maps).
     """
 
     merge_every_s: float = 10.0
     merge_method: str = "ours"
     workers: str = "process"
     link: object = None  # cslam.link.LinkConfig; None = a perfect link
+    exchanges_in_flight: int = 2
 
     def __post_init__(self) -> None:
         if not (self.merge_every_s > 0):
@@ -55,6 +80,8 @@ class PipelineConfig:
             raise ValueError(f"pipeline.merge_method must be 'ours' or 'mexplore', got {self.merge_method!r}")
         if self.workers not in ("process", "local"):
             raise ValueError(f"pipeline.workers must be 'process' or 'local', got {self.workers!r}")
+        if not (isinstance(self.exchanges_in_flight, int) and self.exchanges_in_flight >= 0):
+            raise ValueError(f"pipeline.exchanges_in_flight must be an integer >= 0, got {self.exchanges_in_flight!r}")
 
 
 @dataclass
@@ -127,6 +154,7 @@ class CslamPipeline:
         self.merges: list[MergeRecord] = []
         self._next_merge_t = config.merge_every_s
         self.n_exchanges = 0  # map exchanges so far (a merge may come of each, or not)
+        self._pending: list[_Exchange] = []  # oldest first
         from cslam.link import Link, LinkConfig
 
         self.link = Link(config.link or LinkConfig(), np.random.default_rng(self._seed + 99))
@@ -137,27 +165,78 @@ class CslamPipeline:
         self._accepted_pairs: dict[tuple[str, str], np.ndarray] = {}
 
     # -- the step, as pseudocode ---------------------------------------------------
-    def step(self, observations: dict, t: float, positions: dict | None = None) -> MergeRecord | None:
-        """Feed one env step's observations taken at sim time `t`; merge when due.
+    def step(self, observations: dict, t: float, positions: dict | None = None) -> list[MergeRecord]:
+        """Feed one env step's observations taken at sim time `t`; exchange maps when due.
 
         Args:
             observations: {agent: {"scan", "intensity", "odom"}} of the agents still alive.
             t: sim time of the observations.
             positions: {agent: (x, y)} for the link's range model only (optional).
+        Returns:
+            The exchanges completed during this step (usually none or one; an
+            exchange completes once every map it asked for has come).
         """
         if positions:
             self._positions.update({a: np.asarray(p, dtype=np.float64)[:2] for a, p in positions.items()})
         ranges = self._correct(observations)
         for agent in observations:
             self._submit(agent, observations[agent]["odom"], ranges[agent], t)
+        done: list[MergeRecord] = []
         for agent in self.active_agents():
             if agent not in observations:
+                done += self.drain()
                 self.finish_agent(agent)
         if t + 1e-9 >= self._next_merge_t:
             self._next_merge_t += self.config.merge_every_s
             self.n_exchanges += 1
-            return self.merge(t)
-        return None
+            self._ask_for_maps(t)
+        # At most one exchange is merged per step: waiting for the oldest once too many are
+        # in flight, else only if its maps have all come.
+        if self._pending and (len(self._pending) > self.config.exchanges_in_flight
+                              or self._maps_in(self._pending[0])):
+            ex = self._pending.pop(0)
+            self._maps_in(ex, block=True)
+            done.append(self._merge_exchange(ex))
+        return [rec for rec in done if rec is not None]
+
+    def drain(self) -> list[MergeRecord]:
+        """Wait for the maps of every exchange in flight and merge them, oldest first."""
+        done = []
+        while self._pending:
+            ex = self._pending.pop(0)
+            self._maps_in(ex, block=True)
+            done.append(self._merge_exchange(ex))
+        return [rec for rec in done if rec is not None]
+
+    def _ask_for_maps(self, t: float) -> None:
+        asked = []
+        for agent in self.active_agents():
+            try:
+                self.slam[agent].request_snapshot()
+                asked.append(agent)
+            except (WorkerDied, OSError, ValueError) as exc:
+                self._mark_failed(agent, exc)
+        self._pending.append(_Exchange(float(t), dict(self._positions), asked))
+
+    def _maps_in(self, ex: _Exchange, block: bool = False) -> bool:
+        """Collect what has come of `ex`'s maps; True once nothing is owed (a worker that
+        died owes nothing: its robot keeps its last map)."""
+        for agent in ex.asked:
+            if agent in ex.maps or agent in self.failed_workers:
+                continue
+            try:
+                snap = self.slam[agent].poll_snapshot(block)
+            except WorkerDied as exc:
+                self._mark_failed(agent, exc)
+                continue
+            if snap is None:
+                return False
+            ex.maps[agent] = snap
+        return True
+
+    def _merge_exchange(self, ex: _Exchange) -> MergeRecord | None:
+        self._last.update(ex.maps)
+        return self._merge_received(ex.t, ex.positions)
 
     def _correct(self, observations: dict) -> dict[str, np.ndarray]:
         """Apply each robot's sensor model; robots sharing one model go in one batch."""
@@ -190,9 +269,13 @@ class CslamPipeline:
         return [a for a in self.agents if a not in self._finished and a not in self.failed_workers]
 
     def finish_agent(self, agent: str) -> None:
-        """End a robot's SLAM (its agent left the env); its map stays in later merges."""
+        """End a robot's SLAM (its agent left the env); its map stays in later merges.
+
+        Exchanges still in flight are merged first (their records: `drain`)."""
         if agent in self._finished or agent in self.failed_workers:
             return
+        if self._pending:
+            raise RuntimeError("finish_agent: exchanges in flight; call drain() first")
         try:
             res = self.slam[agent].result()
         except WorkerDied as exc:
@@ -203,7 +286,9 @@ class CslamPipeline:
                                      res.n_read, res.n_processed, res.pose_std_m)
 
     def snapshots(self) -> dict[str, Snapshot]:
-        """The latest map of every robot (finished and failed robots keep their last one)."""
+        """The latest map of every robot, asked for now (finished and failed robots keep
+        their last one); exchanges in flight are merged first."""
+        self.drain()
         for agent in self.active_agents():
             try:
                 self._last[agent] = self.slam[agent].snapshot()
@@ -211,17 +296,18 @@ class CslamPipeline:
                 self._mark_failed(agent, exc)
         return {a: self._last[a] for a in self.agents if a in self._last}
 
-    def _exchange(self, t: float) -> dict[str, Snapshot]:
-        """Each robot sends its latest map to the merger host; returns what the host has."""
+    def _exchange(self, t: float, positions: dict) -> dict[str, Snapshot]:
+        """Each robot sends its latest map (`_last`) to the merger host, from where it was
+        at `t` (`positions`); returns what the host has."""
         host = self.agents[0]
-        snaps = self.snapshots()
+        snaps = {a: self._last[a] for a in self.agents if a in self._last}
         for a, snap in snaps.items():
             if a == host:
                 self._received[a] = snap
                 continue
             if a in self._finished and a in self._received and self._received[a] is snap:
                 continue  # a finished robot's last map already arrived
-            p_a, p_h = self._positions.get(a), self._positions.get(host)
+            p_a, p_h = positions.get(a), positions.get(host)
             dist = float(np.hypot(*(p_a - p_h))) if p_a is not None and p_h is not None else 0.0
             self.link.send(t, a, host, snap, dist)
         for src, _dst, payload, _t_sent in self.link.deliver(t):
@@ -229,7 +315,14 @@ class CslamPipeline:
         return dict(self._received)
 
     def merge(self, t: float) -> MergeRecord | None:
-        """Merge the latest maps the merger host has received (no start poses given).
+        """Exchange maps now, waiting for every robot's, and merge (`_merge_received`)."""
+        self.drain()
+        self.snapshots()
+        return self._merge_received(t, dict(self._positions))
+
+    def _merge_received(self, t: float, positions: dict) -> MergeRecord | None:
+        """Send the robots' latest maps (`_last`) to the merger host and merge what it
+        has received (no start poses given).
 
         A robot's map keeps its frame (its start pose) for the whole run, so an
         alignment accepted at one exchange is tried again at the later ones,
@@ -241,7 +334,7 @@ class CslamPipeline:
         """
         from cslam.merge.api import merge_maps
 
-        snaps = self._exchange(t)
+        snaps = self._exchange(t, positions)
         names = [a for a in self.agents if a in snaps and snaps[a].n_processed > 0]
         if len(names) < 2:
             return None
@@ -278,7 +371,8 @@ class CslamPipeline:
         return {a: dict(s.memory) for a, s in self._last.items() if s.memory}
 
     def finish(self, t: float) -> PipelineResult:
-        """Finish every robot, do a last merge, and return everything."""
+        """Finish every robot, do a last merge, and return everything (exchanges in
+        flight are merged first; `drain` returns their records)."""
         final_merge = self.merge(t)
         del final_merge  # kept in self.merges
         for agent in self.active_agents():
@@ -295,6 +389,7 @@ class CslamPipeline:
         and count of accepted robots (`MergeRecord.result` None): the merged
         map and transforms a run reports are those of its last merge.
         """
+        self.drain()
         return {
             "workers": {a: self.slam[a].state() for a in self.active_agents()},
             "last": dict(self._last),

@@ -3,7 +3,10 @@
 Both kinds keep one interface: `submit(odom, ranges, t)` queues a reading and
 returns at once; `snapshot()` waits until every queued reading is processed and
 returns the best map so far (a synchronisation point, so merges happen on the
-same data whatever the scheduling, and runs stay deterministic); `result()`
+same data whatever the scheduling, and runs stay deterministic);
+`request_snapshot()` asks for that map without waiting and `poll_snapshot()`
+collects it once the worker has reached it (the same map: it is taken after
+the readings queued before the request and before any queued after); `result()`
 ends the worker and returns the map and a pose for every reading;
 `state()` / `load_state()` take and restore the filter's whole state (for
 `cslam run`'s checkpoints), `state()` also after the queue is drained.
@@ -69,6 +72,7 @@ class LocalSlamWorker:
         # The per-reading rows the TUM output needs (time and odometry of every
         # reading) are the filter's own; the worker keeps no second copy.
         self._cpu_s = 0.0
+        self._requested: list[Snapshot] = []
 
     def submit(self, odom: np.ndarray, ranges_m: np.ndarray, t: float) -> None:
         if self._rbpf is None:
@@ -98,6 +102,14 @@ class LocalSlamWorker:
         f = self._rbpf
         return Snapshot(f.best_map(), np.asarray(f.pose()), f.n_readings, f.n_processed, self._pose_std(),
                         self.memory_parts())
+
+    def request_snapshot(self) -> None:
+        # Readings are processed as they are submitted: the map is there at once.
+        self._requested.append(self.snapshot())
+
+    def poll_snapshot(self, block: bool = False) -> Snapshot | None:
+        """The oldest requested snapshot (always ready here)."""
+        return self._requested.pop(0)
 
     def result(self) -> SlamResult:
         from cslam.trajectory import poses_at_readings
@@ -186,29 +198,52 @@ class ProcessSlamWorker:
             daemon=True
         )
         self.process.start()
+        self._requested = 0  # snapshots requested and not yet collected
 
     def submit(self, odom: np.ndarray, ranges_m: np.ndarray, t: float) -> None:
         if not self.process.is_alive():
             raise WorkerDied(f"SLAM worker of {self.name} died (exit code {self.process.exitcode})")
         self._inbox.put(("scan", np.asarray(odom, dtype=np.float64), np.asarray(ranges_m, dtype=np.float32), float(t)))
 
-    def _call(self, kind: str, *args):
-        self._inbox.put((kind, *args))
+    def _receive(self, block: bool = True):
+        """The worker's next reply (None if `block` is False and none has come yet)."""
         while True:
             try:
-                status, payload = self._outbox.get(timeout=1.0)
+                status, payload = self._outbox.get(timeout=1.0) if block else self._outbox.get_nowait()
                 break
             except queue.Empty:
                 if not self.process.is_alive():
                     raise WorkerDied(
                         f"SLAM worker of {self.name} died (exit code {self.process.exitcode})"
                     ) from None
+                if not block:
+                    return None
         if status == "error":
             raise WorkerDied(f"SLAM worker of {self.name} failed:\n{payload}")
         return payload
 
+    def _call(self, kind: str, *args):
+        # Replies come in the order of the requests: one still owed would be taken for this one's.
+        if self._requested:
+            raise RuntimeError(f"SLAM worker of {self.name}: {self._requested} snapshot(s) requested and not "
+                               f"collected before {kind!r}")
+        self._inbox.put((kind, *args))
+        return self._receive()
+
     def snapshot(self) -> Snapshot:
         return self._call("snapshot")
+
+    def request_snapshot(self) -> None:
+        """Ask for the map after the readings submitted so far; collect it with `poll_snapshot`."""
+        self._inbox.put(("snapshot",))
+        self._requested += 1
+
+    def poll_snapshot(self, block: bool = False) -> Snapshot | None:
+        """The oldest requested snapshot, or None if the worker has not reached it (and not `block`)."""
+        snap = self._receive(block)
+        if snap is not None:
+            self._requested -= 1
+        return snap
 
     def state(self) -> dict:
         """`LocalSlamWorker.state` of the worker process, once its queue is drained."""

@@ -533,7 +533,7 @@ def _simulate_snapshots(world: str, seed: int, robots: int, steps: int, every_s:
     snaps: dict[float, dict[str, OccupancyMap]] = {}
 
     def keep(rec, pipeline) -> None:
-        snaps[round(float(rec.t), 3)] = {a: s.map for a, s in pipeline.snapshots().items()}
+        snaps[round(float(rec.t), 3)] = pipeline.latest_maps()
 
     cfg = RunConfig(world=world, robots=robots, particles=particles, ann="none", kinematic=True, steps=steps,
                     workers="local", seed=seed, merge_every_s=every_s)
