@@ -64,7 +64,7 @@ class PipelineConfig:
             next is due; then the simulation waits for the oldest. Two leave every
             worker two exchanges' readings queued, so a robot whose filter runs
             ahead does not idle while another catches up; 0 merges each exchange in
-            the step it is due (as for `--gif`, whose frames are the exchanges' maps).
+            the step it is due.
     """
 
     merge_every_s: float = 10.0
@@ -155,6 +155,9 @@ class CslamPipeline:
         self._next_merge_t = config.merge_every_s
         self.n_exchanges = 0  # map exchanges so far (a merge may come of each, or not)
         self._pending: list[_Exchange] = []  # oldest first
+        # Called with each exchange's MergeRecord right after it is merged, while the
+        # pipeline still holds that exchange's maps (`latest_maps`, `memory_parts`).
+        self.on_merged = None
         from cslam.link import Link, LinkConfig
 
         self.link = Link(config.link or LinkConfig(), np.random.default_rng(self._seed + 99))
@@ -173,8 +176,9 @@ class CslamPipeline:
             t: sim time of the observations.
             positions: {agent: (x, y)} for the link's range model only (optional).
         Returns:
-            The exchanges completed during this step (usually none or one; an
-            exchange completes once every map it asked for has come).
+            The exchanges merged during this step (usually none or one; an exchange
+            is merged once every map it asked for has come). `on_merged` sees each
+            while the pipeline still holds its maps.
         """
         if positions:
             self._positions.update({a: np.asarray(p, dtype=np.float64)[:2] for a, p in positions.items()})
@@ -236,7 +240,10 @@ class CslamPipeline:
 
     def _merge_exchange(self, ex: _Exchange) -> MergeRecord | None:
         self._last.update(ex.maps)
-        return self._merge_received(ex.t, ex.positions)
+        rec = self._merge_received(ex.t, ex.positions)
+        if rec is not None and self.on_merged is not None:
+            self.on_merged(rec)
+        return rec
 
     def _correct(self, observations: dict) -> dict[str, np.ndarray]:
         """Apply each robot's sensor model; robots sharing one model go in one batch."""

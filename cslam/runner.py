@@ -191,9 +191,9 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
     Args:
         progress: show a progress bar.
         on_merge: called with (MergeRecord, pipeline) after each map exchange is merged
-            (`pipeline.latest_maps()`: the maps of the latest exchange merged). With
-            worker processes an exchange may be merged some steps after it was due
-            (`MergeRecord.t` is when it was), and a step may merge several.
+            (`pipeline.latest_maps()` are then the maps it merged). With worker
+            processes an exchange may be merged some steps after it was due
+            (`MergeRecord.t` is when it was).
         checkpoints: a `cslam.run_checkpoint.RunCheckpoints`: the state is saved at
             map exchanges as it says (None: no checkpoints).
         resume: continue from the checkpoint if there is one: the simulation is
@@ -230,7 +230,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
     pipeline = CslamPipeline(
         agents, spec, slam_config_for(cfg), models,
         PipelineConfig(merge_every_s=cfg.merge_every_s, merge_method=cfg.merge_method, workers=cfg.workers,
-                       link=_link_config(cfg.link), exchanges_in_flight=0 if cfg.gif else 2),
+                       link=_link_config(cfg.link)),
         seed=cfg.seed,
     )
     desc = env.robot_desc
@@ -288,15 +288,16 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
         """The run ends after this step: every robot gone, or every route driven."""
         return not env.agents or (cfg.steps is None and all(followers[a].done for a in env.agents))
 
-    def merged(records) -> None:
-        """What follows each completed map exchange (it may complete steps after it was due)."""
-        for rec in records:
-            sample_rss(rec.t)
-            if cfg.gif:
-                # The maps the exchange merged (`latest_maps`), not the workers' maps now.
-                frames.append((rec.t, pipeline.latest_maps(), rec.result.merged))
-            if on_merge is not None:
-                on_merge(rec, pipeline)
+    def merged(rec) -> None:
+        """What follows each map exchange's merge (which may come steps after it was due)."""
+        sample_rss(rec.t)
+        if cfg.gif:
+            # The maps the exchange merged (`latest_maps`), not the workers' maps now.
+            frames.append((rec.t, pipeline.latest_maps(), rec.result.merged))
+        if on_merge is not None:
+            on_merge(rec, pipeline)
+
+    pipeline.on_merged = merged
 
     try:
         saved = checkpoints.load() if (resume and checkpoints is not None) else None
@@ -330,10 +331,10 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             obs, infos, t = advance()
             positions = {a: infos[a]["pose"][:2] for a in obs}  # for the radio's range only
             exchanges = pipeline.n_exchanges
-            merged(pipeline.step(obs, t, positions))
+            pipeline.step(obs, t, positions)
             # Saved at map exchanges, merge or not: every robot's maps are fresh there.
             if checkpoints is not None and pipeline.n_exchanges > exchanges and checkpoints.due():
-                merged(pipeline.drain())  # the state holds no exchange in flight
+                pipeline.drain()  # the state holds no exchange in flight
                 checkpoints.save(
                     pipeline,
                     {"steps": steps, "sim_time_s": t, "wall_s": wall_before + time.perf_counter() - wall0,
@@ -350,7 +351,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
                 bar.update(1)
             if done():
                 break
-        merged(pipeline.drain())
+        pipeline.drain()
         result = pipeline.finish(t)
     finally:
         if bar is not None:

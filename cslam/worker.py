@@ -267,3 +267,7 @@ class ProcessSlamWorker:
             self.process.join(timeout=2)
             if self.process.is_alive():
                 self.process.terminate()
+        # Readings still queued for a process that is gone (it died, or was stopped with
+        # exchanges in flight) would keep this process's queue thread, and so its exit,
+        # waiting on a full pipe that nobody reads.
+        self._inbox.cancel_join_thread()

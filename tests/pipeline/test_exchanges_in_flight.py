@@ -87,6 +87,8 @@ def _drive(p: CslamPipeline, seconds: int):
 
 def test_a_slow_robot_delays_the_merge_not_the_others(merges):
     p = _pipeline(in_flight=2)
+    seen = []  # what a caller sees of each exchange right after its merge
+    p.on_merged = lambda rec: seen.append((rec.t, p.latest_maps()))
     done = _drive(p, 20)
     # robot_1's map of the exchange at 5 s comes 30 polls late: the simulation went on
     # until a third exchange was due (15 s), and only then waited for it.
@@ -100,6 +102,8 @@ def test_a_slow_robot_delays_the_merge_not_the_others(merges):
     assert [r.t for r in drained] == [t for t in (10.0, 15.0, 20.0) if t not in [d[1] for d in done]]
     assert [r.t for r in p.merges] == [5.0, 10.0, 15.0, 20.0]
     assert [m[AGENTS[1]] for m in merges] == [("map after", t) for t in (5, 10, 15, 20)]
+    # drain() merged two at once: each was seen with its own maps, not the last one's.
+    assert seen == [(float(t), {a: ("map after", t) for a in AGENTS}) for t in (5, 10, 15, 20)]
 
 
 def test_no_exchange_in_flight_merges_in_the_step_it_is_due(merges):
