@@ -233,6 +233,16 @@ def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, be
     return _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask)
 
 
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _tally(best, args, n_args, lik, inv_sigma, inv_lsigma, no_hit):
+    """One beam's part of a score: its exp() argument queued in `args` (a hit) and its
+    log-likelihood added; returns (n_args, lik)."""
+    if best < 1e29:
+        args[n_args] = -best * inv_sigma
+        return n_args + 1, lik - best * inv_lsigma
+    return n_args, lik + no_hit
+
+
 @njit(cache=True, error_model="numpy")
 def _add_exps(total, args, n):
     """total + exp(args[0]) + ... + exp(args[n - 1]), added in that order.
@@ -293,12 +303,7 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
                             sinb[b], free_step, kernel, free_mask)
             used += 1
             b += step
-            if best < 1e29:
-                args[n_args] = -best * inv_sigma
-                n_args += 1
-                lik -= best * inv_lsigma
-            else:
-                lik += no_hit
+            n_args, lik = _tally(best, args, n_args, lik, inv_sigma, inv_lsigma, no_hit)
         score = _add_exps(score, args, n_args)
     return score, lik, used
 
@@ -361,13 +366,7 @@ def _sums_in_beam_order(d2, order, sigma, lsigma, null_l, args, d2_beam):
     lik = 0.0
     n_args = 0
     for b in range(nb):
-        best = d2_beam[b]
-        if best < 1e29:
-            args[n_args] = -best * inv_sigma
-            n_args += 1
-            lik -= best * inv_lsigma
-        else:
-            lik += no_hit
+        n_args, lik = _tally(d2_beam[b], args, n_args, lik, inv_sigma, inv_lsigma, no_hit)
         # exp() batches of the same beams as `_score_lik`'s: the compiler may split a
         # batch's sum, so other batches could round otherwise.
         if (b + 1) % EXP_CHUNK == 0 or b == nb - 1:
