@@ -39,6 +39,7 @@ import numpy as np
 from cslam.scan import ScanSpec
 from cslam.worker import LocalSlamWorker, ProcessSlamWorker, SlamResult, Snapshot, WorkerDied
 
+
 @dataclass
 class _Exchange:
     """An exchange asked for and not yet merged: its time, the robots' positions
@@ -278,7 +279,9 @@ class CslamPipeline:
     def finish_agent(self, agent: str) -> None:
         """End a robot's SLAM (its agent left the env); its map stays in later merges.
 
-        Exchanges still in flight are merged first (their records: `drain`)."""
+        Raises:
+            RuntimeError: exchanges still in flight (merge them first: `drain`).
+        """
         if agent in self._finished or agent in self.failed_workers:
             return
         if self._pending:
