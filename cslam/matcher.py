@@ -421,7 +421,6 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     """
     cx, cy, cth = x0, y0, th0
     exp_args = np.empty(EXP_CHUNK)
-    known = True  # with use_cut: d2_cur holds the current pose's distances
     if use_cut:
         # Candidates are scored in the order of the beams the start pose explains worst
         # (largest distance, no hit first): a losing candidate falls behind the best
@@ -521,10 +520,9 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                 bx, by, bth, bs, bl = tx, ty, tth, sc, lk
                 moved = m
                 if use_cut:
-                    if seen >= 0:
-                        known = False  # not reached: a pose scored before is below `cur`
-                    else:
-                        d2, d2_cur = d2_cur, d2
+                    # A move is never to a pose scored before (it was below `cur` then, and
+                    # `cur` only grows), so these are the distances the candidate just stored.
+                    d2, d2_cur = d2_cur, d2
         cx, cy, cth, cur_s, cur_l = bx, by, bth, bs, bl
         # Moves come in opposite pairs (0, 1), (2, 3), (4, 5).
         came_from = moved ^ 1 if moved >= 0 else -1
@@ -534,12 +532,8 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     if use_cut:
         # The optimum's score and likelihood summed in beam order, as the climb in beam
         # order has them: the particle's weight does not depend on the climb's order.
-        if known:
-            cur_s, cur_l = _sums_in_beam_order(d2_cur, order, sigma, lsigma, null_l, exp_args, np.empty(d2.shape[0]))
-        else:
-            cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
-                                         ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
-                                         exp_args)
+        # (`d2`, the candidates' buffer, is free now: the sums' scratch.)
+        cur_s, cur_l = _sums_in_beam_order(d2_cur, order, sigma, lsigma, null_l, exp_args, d2)
     return cx, cy, cth, cur_s, cur_l, n_ev, n_scored
 
 
