@@ -199,19 +199,25 @@ class CslamPipeline:
         # in flight, else only if its maps have all come.
         if self._pending and (len(self._pending) > self.config.exchanges_in_flight
                               or self._maps_in(self._pending[0])):
-            ex = self._pending.pop(0)
-            self._maps_in(ex, block=True)
-            done.append(self._merge_exchange(ex))
+            done.append(self._merge_oldest())
         return [rec for rec in done if rec is not None]
 
     def drain(self) -> list[MergeRecord]:
         """Wait for the maps of every exchange in flight and merge them, oldest first."""
         done = []
         while self._pending:
-            ex = self._pending.pop(0)
-            self._maps_in(ex, block=True)
-            done.append(self._merge_exchange(ex))
+            done.append(self._merge_oldest())
         return [rec for rec in done if rec is not None]
+
+    def _merge_oldest(self) -> MergeRecord | None:
+        """Wait for the rest of the oldest exchange's maps and merge them."""
+        ex = self._pending.pop(0)
+        self._maps_in(ex, block=True)
+        self._last.update(ex.maps)
+        rec = self._merge_received(ex.t, ex.positions)
+        if rec is not None and self.on_merged is not None:
+            self.on_merged(rec)
+        return rec
 
     def _ask_for_maps(self, t: float) -> None:
         asked = []
@@ -238,13 +244,6 @@ class CslamPipeline:
                 return False
             ex.maps[agent] = snap
         return True
-
-    def _merge_exchange(self, ex: _Exchange) -> MergeRecord | None:
-        self._last.update(ex.maps)
-        rec = self._merge_received(ex.t, ex.positions)
-        if rec is not None and self.on_merged is not None:
-            self.on_merged(rec)
-        return rec
 
     def _correct(self, observations: dict) -> dict[str, np.ndarray]:
         """Apply each robot's sensor model; robots sharing one model go in one batch."""
@@ -325,8 +324,8 @@ class CslamPipeline:
         return dict(self._received)
 
     def merge(self, t: float) -> MergeRecord | None:
-        """Exchange maps now, waiting for every robot's, and merge (`_merge_received`)."""
-        self.drain()
+        """Exchange maps now, waiting for every robot's, and merge (`_merge_received`);
+        exchanges in flight are merged first (`snapshots`)."""
         self.snapshots()
         return self._merge_received(t, dict(self._positions))
 

@@ -351,8 +351,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
                 bar.update(1)
             if done():
                 break
-        pipeline.drain()
-        result = pipeline.finish(t)
+        result = pipeline.finish(t)  # merges what is in flight first
     finally:
         if bar is not None:
             bar.close()
