@@ -55,7 +55,10 @@ candidates' beams are also taken in the order of how badly the start pose
 explains them (no hit first, then the largest distance): a losing candidate falls
 behind there first, so it is stopped after about a quarter as many beams (a third
 of the climb's beams saved; matcher time 0.78-0.79 on LDS scans, 0.84-0.85 on SICK
-scans; BENCHMARKS.md, session 15). Sums in that order differ from the beam-order ones by rounding
+scans; BENCHMARKS.md, session 15). That test runs after every beam, on an upper
+bound of the score (a polynomial above exp(), no library call), and exp() runs
+only for the candidates scored to the end (matcher time 0.89-0.95; BENCHMARKS.md,
+session 17). Sums in that order differ from the beam-order ones by rounding
 (~1e-13), which could turn a move only on a tie that close; the optimum's score
 and likelihood (the particle's weight) are summed in beam order again, from the
 distances its scoring stored (no second window search: 0.94-0.96 of the time on
@@ -86,6 +89,7 @@ MAX_ROUNDS = 200  # bound on hill-climber rounds (each 6 evaluations)
 # Slack of the early stop: far above the rounding of a sum of a few thousand terms <= 1.
 CUT_MARGIN = 1e-6
 EXP_CHUNK = 32  # beams per batch of exp() calls
+UPPER_MARGIN = 1e-9
 FLOOR_SHIFT = 1048576.0
 FLOOR_SHIFT_I = 1048576
 
@@ -308,44 +312,59 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
     return score, lik, used
 
 
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _exp_upper(a):
+    """An upper bound of exp(-a) for a >= 0 that costs no library call: Taylor's series
+    cut after its a^4 term (the remainder, -a^5 / 120 e^(-xi), is <= 0), within 2e-4
+    of exp(-a) up to a = 0.45 (a window's hits at sigma 0.05); 1 past a ~ 2.8."""
+    return min(1.0, 1.0 - a * (1.0 - a * (0.5 - a * (0.16666666666666666 - a * 0.041666666666666664))))
+
+
 @njit(cache=True, fastmath=True, error_model="numpy", **_NO_REFCOUNT)
 def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
                    pex, pey, pcb, psb, kernel, free_test, sigma, lsigma, null_l, cut, args, d2_out):
     """`_score_lik` of a climb candidate, the beams taken in the climb's order.
 
     `pex`, `pey`, `pcb`, `psb` are the (subsampled) beams in the order the climb
-    chose. The early stop is checked after every beam without a hit and after
-    every batch of exp() calls, so with the beams the start pose explained worst
-    first a losing candidate stops after about a quarter as many beams as in beam
-    order (BENCHMARKS.md, session 15). The sums run in that order too: they equal
+    chose. Scoring stops once the score cannot reach `cut` even if every beam left
+    scored its maximum of 1. With the beams the start pose explained worst first a
+    losing candidate stops after about a quarter as many beams as in beam order
+    (BENCHMARKS.md, session 15). The test runs after every beam on an upper bound
+    of the score so far (`_exp_upper` per hit, no exp() call), so a stop is one the
+    exact score would make too, sooner; exp() runs only for a candidate scored to
+    the end. Its score is then the exact sum in the climb's order: it equals
     `_score_lik`'s up to rounding (about 1e-13), which can turn a move only on a
     tie that close. Each beam's squared distance goes to `d2_out` (1e30: no hit).
-    Returns (score, log-likelihood, complete); partial sums when stopped.
+    Returns (score, log-likelihood, complete); when stopped, the bound and the
+    partial log-likelihood.
     """
     lx, ly, cl, sl = _laser_at(px, py, pth, lo_x, lo_y, lo_th)
     inv, free_step, free_mask, no_hit, inv_sigma, inv_lsigma = _score_constants(res, free_test, sigma, lsigma, null_l)
     nb = pex.shape[0]
-    score = 0.0
+    upper = 0.0
     lik = 0.0
-    n_args = 0
+    # Slack for the bound's own rounding (a sum of a few hundred terms <= 1).
+    cut_upper = cut - UPPER_MARGIN
     for k in range(nb):
         best = _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, pex[k], pey[k], pcb[k], psb[k],
                         free_step, kernel, free_mask)
         d2_out[k] = best
-        # Bound: the exps summed so far, plus 1 for each hit not yet exponentiated and each beam left.
         if best < 1e29:
-            args[n_args] = -best * inv_sigma
-            n_args += 1
+            upper += _exp_upper(best * inv_sigma)
             lik -= best * inv_lsigma
+        else:
+            lik += no_hit
+        if upper + (nb - k - 1) < cut_upper:
+            return upper, lik, False
+    score = 0.0
+    n_args = 0
+    for k in range(nb):
+        if d2_out[k] < 1e29:
+            args[n_args] = -d2_out[k] * inv_sigma
+            n_args += 1
             if n_args == EXP_CHUNK:
                 score = _add_exps(score, args, n_args)
                 n_args = 0
-                if score + (nb - k - 1) < cut:
-                    return score, lik, False
-        else:
-            lik += no_hit
-            if score + n_args + (nb - k - 1) < cut:
-                return score, lik, False
     return _add_exps(score, args, n_args), lik, True
 
 

@@ -6,7 +6,7 @@ import pytest
 from cslam.bench_rbpf import cast_scan, room_segments
 from cslam.config import GridConfig, MatcherConfig
 from cslam.grid import TiledGrids, returns_of
-from cslam.matcher import EXP_CHUNK, ScanMatcher, _score_lik, _score_ordered
+from cslam.matcher import EXP_CHUNK, ScanMatcher, _exp_upper, _score_lik, _score_ordered
 from cslam.motion import compose
 from cslam.scan import ScanSpec
 
@@ -127,7 +127,10 @@ def test_fit_by_default_only_for_the_gaussian_proposal(proposal, fitted):
 
 def _stops_only_below_the_cut(score_at, score: float) -> int:
     """Scores a pose at cuts around its full `score` (`score_at(cut)` -> (score, complete));
-    a stop must be below the cut, a complete score the uncut one. Returns the stops."""
+    a stop must be below the cut, a complete score the uncut one. Returns the stops.
+
+    A stopped score is partial (`_score_lik`) or an upper bound of the partial
+    score (`_score_ordered`); either way it is below the cut."""
     full = score_at(-np.inf)[0]
     stopped = 0
     for cut in (score - 1.0, score + 1e-3, score + 5.0, score + 50.0):
@@ -135,7 +138,7 @@ def _stops_only_below_the_cut(score_at, score: float) -> int:
         if not complete:
             stopped += 1
             assert score < cut  # stopped: the full score is indeed below the cut
-            assert sc_cut <= score + 1e-9
+            assert sc_cut < cut
         else:
             assert sc_cut == full
     assert score_at(score - 1.0)[1]  # reachable: never stopped
@@ -192,6 +195,18 @@ def test_climb_order_stops_only_below_the_cut_and_else_gives_the_beam_order_sums
         stopped += _stops_only_below_the_cut(
             lambda cut: _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, cut, buf, d2)[::2], score)
     assert stopped > 20
+
+
+def test_the_climb_s_stop_bound_is_above_exp_and_close_to_it():
+    # The climb stops a candidate on a bound of its score; a bound below exp()
+    # could stop a candidate that would have won.
+    a = np.concatenate([np.linspace(0.0, 50.0, 200001), [1e-300, 1e-12, 700.0, 1e6]])
+    ub = np.array([_exp_upper(v) for v in a])
+    assert np.all(ub >= np.exp(-a)) and np.all(ub <= 1.0)
+    # In the window's range (d <= 0.15 m at sigma 0.05: a <= 0.45) it is within 2e-4,
+    # so it stops candidates about as soon as the exact score would.
+    near = a <= 0.45
+    assert np.max(ub[near] - np.exp(-a[near])) < 2e-4
 
 
 @pytest.mark.parametrize("tile_cells", [8, 64, 128])
