@@ -97,9 +97,10 @@ FLOOR_SHIFT_I = 1048576
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy):
     """Squared distance from (phx, phy) to the mean hit of cell (iy, ix) of tile k (fast-path arithmetic)."""
-    ih = 1.0 / pool[k, HITS, iy, ix]
-    mx = bx + ix * res + pool[k, SUMX, iy, ix] * ih
-    my = by + iy * res + pool[k, SUMY, iy, ix] * ih
+    uk, uy, ux = np.uint64(k), np.uint64(iy), np.uint64(ix)
+    ih = 1.0 / pool[uk, HITS, uy, ux]
+    mx = bx + ix * res + pool[uk, SUMX, uy, ux] * ih
+    my = by + iy * res + pool[uk, SUMY, uy, ux] * ih
     return (phx - mx) * (phx - mx) + (phy - my) * (phy - my)
 
 
@@ -123,7 +124,7 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
     if (ihx >= 0 and ihy >= 0 and x_lo >= 0 and x_hi < tile and y_lo >= 0 and y_hi < tile
             and (ihy >> shift) < table.shape[0] and (ihx >> shift) < table.shape[1]):
         # Fast path (most beams): window and free neighbours inside one tile, one table lookup.
-        k = table[ihy >> shift, ihx >> shift]
+        k = table[np.uint64(ihy >> shift), np.uint64(ihx >> shift)]
         if k < 0:
             return best
         bx = ox + (ihx - lx + 0.5) * res  # centre of the tile's cell (0, 0)
@@ -137,9 +138,11 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
             x0 = lx - kernel
             sh = x0 - (w << 6)
             width_mask = (np.int64(1) << (2 * kernel + 1)) - 1
+            uk = np.uint64(k)
+            uw = np.uint64(w)
             for iy in range(ly - kernel, ly + kernel + 1):
-                blk = (bits[k, iy + ify, BLK, w] >> (sh + ifx)) & free_mask
-                use = (bits[k, iy, OCC, w] >> sh) & ~blk & width_mask
+                blk = (bits[uk, np.uint64(iy + ify), BLK, uw] >> (sh + ifx)) & free_mask
+                use = (bits[uk, np.uint64(iy), OCC, uw] >> sh) & ~blk & width_mask
                 while use != 0:
                     ix = x0 + trailing_zeros(use)
                     use &= use - 1
