@@ -46,7 +46,8 @@ bits (`TiledGrids.bits`: occupied / blocks-a-beam per cell, one word per tile ro
 in L1) and visits only the usable cells; exp() is called in batches per chunk of
 beams (summed in beam order); the per-beam window search is
 inlined and takes one tile lookup when the window and its free-cell neighbours
-lie in one tile (most beams); beam end points in the laser frame are computed once
+lie in one tile (most beams; a window across tiles reads the same bits cell by
+cell); beam end points in the laser frame are computed once
 per scan. The climber does not re-score the pose it just came from nor any pose it
 scored before in the same climb (bit-equal poses come back after a step halving),
 and, when no Gaussian fit is asked for (the `optimum` proposal), stops scoring a
@@ -183,17 +184,18 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 continue
             iy = cy & mask
             ix = cx & mask
-            v = pool[k, VISITS, iy, ix]
-            h = pool[k, HITS, iy, ix]
-            if v <= 0.0 or h <= FULLNESS * v:
+            # The cell's bits hold the counts' tests (`grid._set_bits`): occupied, and
+            # blocks a beam; one word in L1 instead of two counts.
+            if (bits[k, iy, OCC, ix >> 6] >> (ix & 63)) & 1 == 0:
                 continue
             fx = cx + ifx
             fy = cy + ify
             kf = tile_of(table, shift, fx, fy) if free_mask != 0 else -1
             if kf >= 0:
-                fv = pool[kf, VISITS, fy & mask, fx & mask]
-                if fv > 0.0 and pool[kf, HITS, fy & mask, fx & mask] >= FULLNESS * fv:
+                fix = fx & mask
+                if (bits[kf, fy & mask, BLK, fix >> 6] >> (fix & 63)) & 1 != 0:
                     continue
+            h = pool[k, HITS, iy, ix]
             mx = ox + (cx + 0.5) * res + pool[k, SUMX, iy, ix] / h
             my = oy + (cy + 0.5) * res + pool[k, SUMY, iy, ix] / h
             d2 = (phx - mx) ** 2 + (phy - my) ** 2
