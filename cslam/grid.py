@@ -209,10 +209,12 @@ def _trace(pool, bits, refcount, free_stack, n_free, table, shift, ox, oy, res, 
                 last_t = t_id
             cy = y & mask
             cx = x & mask
-            pool[k, VISITS, cy, cx] += 1.0
+            # Unsigned indices (all >= 0 here): no negative-index wrap-around code.
+            uk, ucy, ucx = np.uint64(k), np.uint64(cy), np.uint64(cx)
+            pool[uk, VISITS, ucy, ucx] += 1.0
             # One more visit, no hit: the bits can only clear, and only a set BLK
             # bit (BLK includes OCC) can change.
-            if (bits[k, cy, BLK, cx >> 6] >> (cx & 63)) & 1:
+            if (bits[uk, ucy, BLK, np.uint64(cx >> 6)] >> (cx & 63)) & 1:
                 _set_bits(pool, bits, k, cy, cx)
             e2 = 2 * err
             if e2 >= ady:
