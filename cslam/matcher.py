@@ -90,7 +90,7 @@ MAX_ROUNDS = 200  # bound on hill-climber rounds (each 6 evaluations)
 # Slack of the early stop: far above the rounding of a sum of a few thousand terms <= 1.
 CUT_MARGIN = 1e-6
 EXP_CHUNK = 32  # beams per batch of exp() calls
-UPPER_MARGIN = 1e-9
+UPPER_MARGIN = 1e-9  # slack of the stop on a score's upper bound, for the bound's own rounding
 FLOOR_SHIFT = 1048576.0
 FLOOR_SHIFT_I = 1048576
 
