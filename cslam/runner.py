@@ -334,7 +334,9 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
             pipeline.step(obs, t, positions)
             # Saved at map exchanges, merge or not: every robot's maps are fresh there.
             if checkpoints is not None and pipeline.n_exchanges > exchanges and checkpoints.due():
-                pipeline.drain()  # the state holds no exchange in flight
+                # Merged here, not inside `pipeline.state()`: the progress below (merge
+                # counts) and the runner's rows (memory samples, GIF frames) must include them.
+                pipeline.drain()
                 checkpoints.save(
                     pipeline,
                     {"steps": steps, "sim_time_s": t, "wall_s": wall_before + time.perf_counter() - wall0,

@@ -76,7 +76,7 @@ def _pipeline(in_flight: int, lags=(0, 30)) -> CslamPipeline:
 
 
 def _drive(p: CslamPipeline, seconds: int):
-    """One step per sim second; returns [(step t, exchange t, maps)] of every merge."""
+    """One step per sim second; returns (step t, exchange t) of every merge."""
     obs = {a: {"odom": np.zeros(3)} for a in AGENTS}
     out = []
     for t in range(1, seconds + 1):
