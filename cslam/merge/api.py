@@ -180,7 +180,8 @@ def merge_pair(
             raise InputError(f"merge: a prior hypothesis must be 3 finite numbers (dx, dy, dyaw), got {t!r}")
     rng = rng if rng is not None else np.random.default_rng(0)
     grid_b = resample(grid_b, grid_a.resolution_m)
-    verifier = verify.Verifier(grid_a, grid_b)
+    masks = (render.masks(grid_a), render.masks(grid_b))  # each part of the pair needs them
+    verifier = verify.Verifier(grid_a, grid_b, masks=masks)
     if method == "mexplore":
         est = mexplore.estimate(grid_a, grid_b)
         if est.transform is None:
@@ -190,9 +191,9 @@ def merge_pair(
         reason = "accepted" if ok else f"{NO_OVERLAP}: confidence {est.confidence:.2f} < {mexplore.CONFIDENCE_THRESHOLD}"
         return PairResult(est.transform, est.confidence, v.acceptance_index, ok, reason, v.overlap_cells, method, v.wall_agree_cells, v.wall_information_m)
 
-    hyps = [t for t, _ in search.search_hypotheses(grid_a, grid_b)]
+    hyps = [t for t, _ in search.search_hypotheses(grid_a, grid_b, masks=masks)]
     for kind in feature_kinds:
-        hyps += _feature_hypotheses(grid_a, grid_b, kind, rng)
+        hyps += _feature_hypotheses(grid_a, grid_b, kind, rng, masks)
     hyps += priors
     if not hyps:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no walls to align")
@@ -202,22 +203,23 @@ def merge_pair(
         # every hypothesis only touched A's walls from behind: the truth may be the
         # first peak past them, so search again with room for more peaks
         wide = True
-        scored = _ranked(verifier, [t for t, _ in search.search_hypotheses(grid_a, grid_b, _WIDE_SEARCH)])
+        scored = _ranked(verifier, [t for t, _ in search.search_hypotheses(grid_a, grid_b, _WIDE_SEARCH, masks=masks)])
     if not scored:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no hypothesis shares free space")
-    (occ_a, free_a), (occ_b, free_b) = render.masks(grid_a), render.masks(grid_b)
+    (occ_a, free_a), (occ_b, free_b) = masks
     occ_pts_b = render.points_of(occ_b, grid_b)
     normals = (surface_normals(occ_a, free_a), surface_normals(occ_b, free_b))
+    refiner = IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *normals)
     ctx = _Context(
         verifier=verifier,
-        refiner=IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *normals),
-        fine=IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *normals, max_points=_POLISH_POINTS),
-        rival_refiner=IcpRefiner(occ_a, grid_a.origin_xy, occ_pts_b, grid_a.resolution_m, *normals, max_points=_RIVAL_POINTS),
+        refiner=refiner,
+        fine=refiner.with_max_points(_POLISH_POINTS),
+        rival_refiner=refiner.with_max_points(_RIVAL_POINTS),
         occ_a=occ_a,
         occ_pts_b=occ_pts_b,
         res_m=grid_a.resolution_m,
         searched=[t for _, t in scored],
-        contradiction=contradiction.ContradictionCheck(grid_a, grid_b),
+        contradiction=contradiction.ContradictionCheck(grid_a, grid_b, masks=masks),
     )
     refined = []
     for v0, t in scored[:_REFINE_TOP]:
@@ -422,13 +424,17 @@ def _rivals(
             cheap[key] = verifier.check(t, stride=_RIVAL_STRIDE)
         return cheap[key]
 
-    def cheap_score(t: np.ndarray) -> float:
+    def cheap_scores(ts: np.ndarray) -> list[float]:
         # look first for the rivals _too_close would count: index near acceptance
-        v = cheap_check(t)
-        return v.rank if v.acceptance_index >= index_floor else 1e-3 * v.rank
+        todo = [t for t in ts if t.tobytes() not in cheap]
+        if todo:
+            for t, v in zip(todo, verifier.check_many(np.array(todo), stride=_RIVAL_STRIDE)):
+                cheap[t.tobytes()] = v
+        vs = [cheap[t.tobytes()] for t in ts]
+        return [v.rank if v.acceptance_index >= index_floor else 1e-3 * v.rank for v in vs]
 
     cands = search.rival_hypotheses(
-        best_t, pivot, search.wall_axes(occ_a), cheap_score,
+        best_t, pivot, search.wall_axes(occ_a), cheap_scores,
         _RIVAL_STEP_CELLS * res_m, _RIVAL_MIN_SHIFT_M, _RIVAL_MAX_SHIFT_M,
     )
     cands += _distinct(searched, [best_t], centroid_b, _RIVAL_SEARCHED)
@@ -477,11 +483,13 @@ def _passes_as_rival(v: verify.Verification) -> bool:
     return v.passes() or v.passes(min_wall_agree_cells=_RIVAL_MIN_WALL_CELLS, min_wall_information_m=0.0)
 
 
-def _feature_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, kind: str, rng: np.random.Generator) -> list[np.ndarray]:
+def _feature_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, kind: str, rng: np.random.Generator,
+                        masks: tuple[render.Masks, render.Masks] | None = None) -> list[np.ndarray]:
     if not features.available(kind):
         return []
-    pa, da = features.detect(render.feature_image(grid_a), kind, max_features=500)
-    pb, db = features.detect(render.feature_image(grid_b), kind, max_features=500)
+    (occ_a, _), (occ_b, _) = masks if masks is not None else (render.masks(grid_a), render.masks(grid_b))
+    pa, da = features.detect(render.feature_image(grid_a, occ=occ_a), kind, max_features=500)
+    pb, db = features.detect(render.feature_image(grid_b, occ=occ_b), kind, max_features=500)
     ia, ib = features.match(da, db, kind)
     if len(ia) < 4:
         return []

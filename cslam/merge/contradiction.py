@@ -63,8 +63,8 @@ class _Side:
     """One map's occupied points and where it saw clearly through: free cells
     more than `far_m` from its walls and `edge_m` from its unknown cells."""
 
-    def __init__(self, grid: OccupancyMap, far_m: float, edge_m: float) -> None:
-        occ, free = render.masks(grid)
+    def __init__(self, grid: OccupancyMap, far_m: float, edge_m: float, masks: render.Masks | None = None) -> None:
+        occ, free = render.masks(grid) if masks is None else masks
         res = grid.resolution_m
         self.grid = grid
         # distance (m) from each cell to the nearest occupied / unknown cell
@@ -99,10 +99,15 @@ class ContradictionCheck:
     """Prepares both maps on first use (most pairs are refused before it is
     needed); `measure(t)` scores one transform (B -> A)."""
 
-    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, far_m: float = FAR_M, edge_m: float = EDGE_M) -> None:
+    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, far_m: float = FAR_M, edge_m: float = EDGE_M, *,
+                 masks: tuple[render.Masks, render.Masks] | None = None) -> None:
+        """Args:
+            masks: both maps' `render.masks`, when the caller has them already.
+        """
         if abs(grid_a.resolution_m - grid_b.resolution_m) > 1e-9 * grid_a.resolution_m:
             raise ValueError("ContradictionCheck: maps must share one resolution (resample first)")
         self._grids = (grid_a, grid_b)
+        self._masks = masks if masks is not None else (None, None)
         self._sides: tuple[_Side, _Side] | None = None
         self._far_m, self._edge_m = float(far_m), float(edge_m)
 
@@ -111,7 +116,8 @@ class ContradictionCheck:
         space (farther than `far_m` from its walls and `edge_m` from its unknown
         cells), under `t`, joined and solid."""
         if self._sides is None:
-            self._sides = (_Side(self._grids[0], self._far_m, self._edge_m), _Side(self._grids[1], self._far_m, self._edge_m))
+            self._sides = (_Side(self._grids[0], self._far_m, self._edge_m, self._masks[0]),
+                           _Side(self._grids[1], self._far_m, self._edge_m, self._masks[1]))
         a, b = self._sides
         t = np.asarray(t, dtype=np.float64)
         (j1, s1), (j2, s2) = self._one_way(b, a, t), self._one_way(a, b, tf.invert(t))

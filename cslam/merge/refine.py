@@ -13,6 +13,8 @@ other face of a thick wall (it measured 2-3x worse than this ICP).
 
 from __future__ import annotations
 
+import copy
+
 import numba
 import numpy as np
 
@@ -177,13 +179,25 @@ class IcpRefiner:
         self._index_a[iy, ix] = np.arange(iy.size)
         na = normals_a if normals_a is not None else np.zeros_like(self._pts_a)
         self._na = np.ascontiguousarray(na, dtype=np.float64)
-        nb = normals_b if normals_b is not None else np.zeros_like(occ_pts_b)
+        self._all_pts_b = occ_pts_b
+        self._all_nb = normals_b if normals_b is not None else np.zeros_like(occ_pts_b)
+        self._use_b_points(max_points)
+
+    def _use_b_points(self, max_points: int) -> None:
+        occ_pts_b, nb = self._all_pts_b, self._all_nb
         if len(occ_pts_b) > max_points:
             # a fixed stride, not random: the same map always refines the same way
             stride = int(np.ceil(len(occ_pts_b) / max_points))
             occ_pts_b, nb = occ_pts_b[::stride], nb[::stride]
         self._pts_b = occ_pts_b
         self._nb = np.asarray(nb, dtype=np.float64)
+
+    def with_max_points(self, max_points: int) -> "IcpRefiner":
+        """The same refiner on at most `max_points` of B's points, sharing A's
+        arrays (building them again is most of a refiner's set-up)."""
+        other = copy.copy(self)
+        other._use_b_points(max_points)
+        return other
 
     def refine(self, t0: np.ndarray, iters: int = 14, gate_cells: tuple[float, float] = (3.0, 1.0), passes: int = 2) -> tuple[np.ndarray, float]:
         """Refine `t0` (B -> A), `passes` times over the shrinking-gate schedule

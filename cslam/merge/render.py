@@ -20,7 +20,10 @@ _L_OCC = float(np.log(OCCUPIED_THRESH / (1 - OCCUPIED_THRESH)))
 _L_FREE = float(np.log(FREE_THRESH / (1 - FREE_THRESH)))
 
 
-def masks(grid: OccupancyMap) -> tuple[np.ndarray, np.ndarray]:
+Masks = tuple[np.ndarray, np.ndarray]  # (occupied, free), bool, the grid's shape
+
+
+def masks(grid: OccupancyMap) -> Masks:
     """(occupied, free) bool masks with map_server's thresholds, compared in
     log-odds (the same classes as `OccupancyMap.occupied/free`, without exp)."""
     lo = grid.log_odds
@@ -33,9 +36,10 @@ def points_of(mask: np.ndarray, grid: OccupancyMap) -> np.ndarray:
     return grid.centres_of(np.stack([ix, iy], axis=1))
 
 
-def feature_image(grid: OccupancyMap, sigma_cells: float = 1.0) -> np.ndarray:
-    """uint8 image: occupied cells 255 smoothed by a Gaussian, free and unknown 0."""
-    occ = masks(grid)[0].astype(np.float32)
+def feature_image(grid: OccupancyMap, sigma_cells: float = 1.0, *, occ: np.ndarray | None = None) -> np.ndarray:
+    """uint8 image: occupied cells 255 smoothed by a Gaussian, free and unknown 0
+    (`occ`: the grid's occupied mask, when the caller has it already)."""
+    occ = (masks(grid)[0] if occ is None else occ).astype(np.float32)
     if sigma_cells > 0:
         occ = cv2.GaussianBlur(occ, (0, 0), sigma_cells)
         occ = occ / max(float(occ.max()), 1e-6)

@@ -14,6 +14,7 @@ against it. The best peaks over all rotations are the hypotheses.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -73,17 +74,43 @@ class SearchConfig:
     rotation_offset_peaks: int = 2
 
 
+@numba.njit(cache=True)
+def _strong_gradients(gx, gy, min_mag):  # pragma: no cover - compiled
+    """(gx, gy, magnitude) of the pixels whose gradient magnitude exceeds
+    `min_mag`, in row-major order: numpy's hypot, mask and three gathers took
+    half of a histogram's time. The magnitude is the float32 hypot as glibc's
+    hypotf computes it, in double precision and rounded once (equal to numpy's
+    np.hypot on float32, checked on millions of values; libm's call itself is
+    slow). arctan2 stays numpy's: its SIMD float32 version rounds differently
+    from libm's."""
+    ny, nx = gx.shape
+    out_x = np.empty(ny * nx, np.float32)
+    out_y = np.empty(ny * nx, np.float32)
+    out_m = np.empty(ny * nx, np.float32)
+    n = 0
+    for y in range(ny):
+        for x in range(nx):
+            ax = np.float64(gx[y, x])
+            ay = np.float64(gy[y, x])
+            m = np.float32(math.sqrt(ax * ax + ay * ay))
+            if m > min_mag:
+                out_x[n] = gx[y, x]
+                out_y[n] = gy[y, x]
+                out_m[n] = m
+                n += 1
+    return out_x[:n], out_y[:n], out_m[:n]
+
+
 def orientation_histogram(occ: np.ndarray, bin_deg: float, sigma_cells: float = 1.0) -> np.ndarray:
     """Magnitude-weighted histogram of wall-gradient orientation mod 180 degrees
     (a larger `sigma_cells` biases rastered walls less towards the grid axes)."""
     img = cv2.GaussianBlur(occ.astype(np.float32), (0, 0), sigma_cells)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
-    mag = np.hypot(gx, gy)
-    keep = mag > 1e-3
-    ang = np.arctan2(gy[keep], gx[keep]) % np.pi
+    kept_gx, kept_gy, kept_mag = _strong_gradients(gx, gy, np.float32(1e-3))
+    ang = np.arctan2(kept_gy, kept_gx) % np.pi
     nbins = int(round(180.0 / bin_deg))
-    hist = np.bincount(np.minimum((ang * (nbins / np.pi)).astype(np.int64), nbins - 1), weights=mag[keep], minlength=nbins)
+    hist = np.bincount(np.minimum((ang * (nbins / np.pi)).astype(np.int64), nbins - 1), weights=kept_mag, minlength=nbins)
     # soften binning so a wall at a bin edge does not split its vote
     k = np.exp(-0.5 * (np.arange(-4, 5) / 1.5) ** 2)
     hist = np.convolve(np.concatenate([hist[-4:], hist, hist[:4]]), k / k.sum(), mode="valid")
@@ -216,10 +243,14 @@ def _rotate_into_canvas(img: np.ndarray, yaw: float, size: int) -> tuple[np.ndar
     return out, np.hstack([r, t_corner[:, None]])
 
 
-def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchConfig = SearchConfig()) -> list[tuple[np.ndarray, float]]:
-    """Candidate transforms B -> A (metric, (dx, dy, dyaw)) with correlation scores, best first."""
-    occ_a, free_a = render.masks(grid_a)
-    occ_b, free_b = render.masks(grid_b)
+def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchConfig = SearchConfig(), *,
+                      masks: tuple[render.Masks, render.Masks] | None = None) -> list[tuple[np.ndarray, float]]:
+    """Candidate transforms B -> A (metric, (dx, dy, dyaw)) with correlation scores, best first.
+
+    Args:
+        masks: both maps' `render.masks`, when the caller has them already.
+    """
+    (occ_a, free_a), (occ_b, free_b) = masks if masks is not None else (render.masks(grid_a), render.masks(grid_b))
     if not occ_a.any() or not occ_b.any():
         return []
     yaws = rotation_candidates(occ_a, occ_b, cfg)
@@ -233,7 +264,8 @@ def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchCon
     hb, wb = ob.shape
     size = int(np.ceil(np.hypot(hb, wb))) + 2
     ha_, wa_ = oa.shape
-    shape = (sfft.next_fast_len(ha_ + size), sfft.next_fast_len(wa_ + size))
+    # real=True: sizes that suit real FFTs (360 rather than 350 here), about 0.8 of the time
+    shape = (sfft.next_fast_len(ha_ + size, real=True), sfft.next_fast_len(wa_ + size, real=True))
     spec_a1 = sfft.rfft2(oa - cfg.alpha * fa, shape)
     spec_a2 = sfft.rfft2(oa, shape)
     found: list[tuple[float, float, np.ndarray]] = []
@@ -283,7 +315,7 @@ def rival_hypotheses(
     best_t: np.ndarray,
     pivot_xy: np.ndarray,
     axes_rad: list[float],
-    score: Callable[[np.ndarray], float],
+    score: Callable[[np.ndarray], np.ndarray],
     step_m: float,
     min_shift_m: float = 0.3,
     max_shift_m: float = 3.0,
@@ -303,7 +335,8 @@ def rival_hypotheses(
         best_t: the winning transform B -> A.
         pivot_xy: where the turns pivot, e.g. B's wall centroid moved into A.
         axes_rad: slide directions in A's frame (see `wall_axes`).
-        score: cheap score of a transform, higher is better.
+        score: cheap scores of transforms [N, 3] -> [N], higher is better
+            (one call per slide direction and turn: a batch).
         step_m: slide step (a refinement recovers half a step).
         peaks_per_side: best slides kept per axis and side, at least
             `min_shift_m` apart (a ring repeats at more than one period).
@@ -320,7 +353,7 @@ def rival_hypotheses(
         d = np.array([np.cos(phi), np.sin(phi)])
         for sign in (1.0, -1.0):
             cands = [best_t + np.array([*(sign * s * d), 0.0]) for s in shifts]
-            scores = np.array([score(c) for c in cands])
+            scores = np.array(score(np.array(cands)), dtype=np.float64)
             for _ in range(peaks_per_side):
                 k = int(np.argmax(scores))
                 if not np.isfinite(scores[k]):
@@ -337,5 +370,5 @@ def rival_hypotheses(
         yaw = k * np.pi / 2
         turn = tf.compose(np.array([*(pivot - tf.rot(yaw) @ pivot), yaw]), best_t)
         cands = [turn + np.array([dx, dy, 0.0]) for dx, dy in offsets]
-        out.append(cands[int(np.argmax([score(c) for c in cands]))])
+        out.append(cands[int(np.argmax(score(np.array(cands))))])
     return out

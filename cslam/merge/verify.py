@@ -69,6 +69,16 @@ def _count(pts_b, cls_b, code_a, ox, oy, res, c, s, tx, ty, stride):  # pragma: 
     return wall, agree, disagree, overlap
 
 
+@numba.njit(cache=True)
+def _count_many(pts_b, cls_b, code_a, ox, oy, res, cs, sn, tx, ty, stride):  # pragma: no cover - compiled
+    """`_count` for every transform i (cs[i], sn[i], tx[i], ty[i]): [N, 4] counts."""
+    out = np.empty((cs.shape[0], 4), np.int64)
+    for k in range(cs.shape[0]):
+        w, a, d, o = _count(pts_b, cls_b, code_a, ox, oy, res, cs[k], sn[k], tx[k], ty[k], stride)
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = w, a, d, o
+    return out
+
+
 @dataclass(frozen=True)
 class Verification:
     """Agreement of map B, moved by a transform, with map A."""
@@ -145,11 +155,15 @@ class Verifier:
     """Precomputes both maps' cell classes once; `check(t)` scores one transform
     taking points of B's frame into A's frame."""
 
-    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap) -> None:
+    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, *,
+                 masks: tuple[render.Masks, render.Masks] | None = None) -> None:
+        """Args:
+            masks: both maps' `render.masks`, when the caller has them already.
+        """
         if abs(grid_a.resolution_m - grid_b.resolution_m) > 1e-9 * grid_a.resolution_m:
             raise ValueError("Verifier: maps must share one resolution (resample first)")
         kernel = np.ones((3, 3), np.uint8)
-        occ_a, free_a = render.masks(grid_a)
+        (occ_a, free_a), (occ_b, free_b) = masks if masks is not None else (render.masks(grid_a), render.masks(grid_b))
         near_a = cv2.dilate(occ_a.astype(np.uint8), kernel).astype(bool)
         code = np.zeros(grid_a.shape, np.int8)
         code[free_a] = _A_FREE
@@ -157,7 +171,6 @@ class Verifier:
         code[occ_a] = _A_OCC
         self._code_a = code
         self._grid_a = grid_a
-        occ_b, free_b = render.masks(grid_b)
         near_b = cv2.dilate(occ_b.astype(np.uint8), kernel).astype(bool)
         iy, ix = np.nonzero(occ_b | free_b)
         self._pts_b = grid_b.centres_of(np.stack([ix, iy], axis=1))
@@ -194,15 +207,35 @@ class Verifier:
         t = np.asarray(t, dtype=np.float64)
         ox, oy = self._grid_a.origin_xy
         c, sn = np.cos(t[2]), np.sin(t[2])
-        wall_agree, other_agree, disagree, overlap = _count(
+        counts = _count(
             self._pts_b, self._cls_b, self._code_a, float(ox), float(oy), float(self._grid_a.resolution_m),
             float(c), float(sn), float(t[0]), float(t[1]), int(stride),
         )
+        info_m = constraint.weakest(self.information(t)[0]) * self._grid_a.resolution_m if stride == 1 else float("nan")
+        return self._verification(counts, stride, info_m)
+
+    def check_many(self, ts: np.ndarray, stride: int) -> list[Verification]:
+        """`check(t, stride)` of every row of `ts` [N, 3] in one compiled pass
+        (the rival search scores a few hundred transforms per pair; one call each
+        spent more time in Python than counting). Strided checks only: a full
+        check also measures wall information."""
+        if stride == 1:
+            raise ValueError("Verifier.check_many: strided checks only (stride > 1)")
+        ts = np.asarray(ts, dtype=np.float64).reshape(-1, 3)
+        ox, oy = self._grid_a.origin_xy
+        counts = _count_many(
+            self._pts_b, self._cls_b, self._code_a, float(ox), float(oy), float(self._grid_a.resolution_m),
+            np.cos(ts[:, 2]), np.sin(ts[:, 2]), np.ascontiguousarray(ts[:, 0]), np.ascontiguousarray(ts[:, 1]),
+            int(stride),
+        )
+        return [self._verification(tuple(int(k) for k in row), stride, float("nan")) for row in counts]
+
+    def _verification(self, counts: tuple[int, int, int, int], stride: int, info_m: float) -> Verification:
+        wall_agree, other_agree, disagree, overlap = counts
         agree = wall_agree + other_agree
         if stride != 1:
             agree, disagree, overlap, wall_agree = (k * stride for k in (agree, disagree, overlap, wall_agree))
         total = agree + disagree
-        info_m = constraint.weakest(self.information(t)[0]) * self._grid_a.resolution_m if stride == 1 else float("nan")
         return Verification(
             acceptance_index=agree / total if total else 0.0,
             agree_cells=agree,

@@ -451,6 +451,11 @@ def test_wall_axes_of_a_rotated_room():
     assert wall_axes(np.zeros((10, 10), bool)) == []
 
 
+def _batch(score):
+    """A per-transform score as `rival_hypotheses` takes it: [N, 3] -> [N]."""
+    return lambda ts: [score(t) for t in np.asarray(ts)]
+
+
 def test_rival_hypotheses_find_the_best_slide_and_the_turns():
     from cslam.merge.search import rival_hypotheses
 
@@ -458,7 +463,7 @@ def test_rival_hypotheses_find_the_best_slide_and_the_turns():
     target = best + np.array([0.0, -1.5, 0.0])  # a repeat 1.5 m down the y axis
     score = lambda t: -float(np.hypot(*(t[:2] - target[:2])))
     pivot = np.array([4.0, -1.0])
-    rivals = rival_hypotheses(best, pivot, [0.0, np.pi / 2], score, 0.05, 0.3, 3.0, peaks_per_side=1)
+    rivals = rival_hypotheses(best, pivot, [0.0, np.pi / 2], _batch(score), 0.05, 0.3, 3.0, peaks_per_side=1)
     assert len(rivals) == 4 + 3
     assert min(np.hypot(*(r[:2] - target[:2])) for r in rivals[:4]) < 1e-9
     p_b = tf.apply(tf.invert(best), pivot)
@@ -482,5 +487,5 @@ def test_turned_rivals_take_the_best_placement_near_the_pivot():
     plain = tf.compose(np.array([*(pivot - tf.rot(np.pi) @ pivot), np.pi]), best)
     peak = plain + np.array([0.3, -0.2, 0.0])
     score = lambda t: -float(np.hypot(*(t[:2] - peak[:2]))) if abs(tf.wrap_angle(t[2] - peak[2])) < 0.1 else -99.0
-    turned = rival_hypotheses(best, pivot, [], score, 0.05, 0.3, 3.0)[1]  # the 180 deg turn
+    turned = rival_hypotheses(best, pivot, [], _batch(score), 0.05, 0.3, 3.0)[1]  # the 180 deg turn
     assert np.hypot(*(turned[:2] - peak[:2])) < 0.05 / 2 + 1e-9

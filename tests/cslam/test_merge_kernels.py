@@ -111,6 +111,52 @@ def test_verifier_counts_match_the_numpy_reference():
     assert at_truth.acceptance_index > 0.98 and at_truth.overlap_cells > 1000
 
 
+def test_batched_strided_checks_equal_one_check_each():
+    pair = bm.generate_pairs(1, 3, no_overlap_fraction=0.0)[0]
+    v = Verifier(pair.map_a, pair.map_b)
+    rng = np.random.default_rng(8)
+    ts = pair.true_b_to_a + rng.normal(0, [0.4, 0.4, 0.1], (40, 3))
+    def fields(ver):  # a strided check's wall information is NaN, which equals nothing
+        assert np.isnan(ver.wall_information_m)
+        return dataclasses.replace(ver, wall_information_m=0.0)
+
+    for stride in (4, 16):
+        assert [fields(x) for x in v.check_many(ts, stride)] == [fields(v.check(t, stride)) for t in ts]
+    with pytest.raises(ValueError, match="strided"):
+        v.check_many(ts, 1)
+
+
+def test_a_refiner_on_fewer_points_shares_a_and_refines_as_one_built_so():
+    from cslam.merge.refine import IcpRefiner, surface_normals
+
+    pair = bm.generate_pairs(1, 3, no_overlap_fraction=0.0)[0]
+    (occ_a, free_a), (occ_b, free_b) = render.masks(pair.map_a), render.masks(pair.map_b)
+    pts_b = render.points_of(occ_b, pair.map_b)
+    normals = (surface_normals(occ_a, free_a), surface_normals(occ_b, free_b))
+    full = IcpRefiner(occ_a, pair.map_a.origin_xy, pts_b, RES, *normals)
+    start = pair.true_b_to_a + np.array([0.08, -0.05, 0.02])
+    for k in (300, 1000):
+        built = IcpRefiner(occ_a, pair.map_a.origin_xy, pts_b, RES, *normals, max_points=k)
+        shared = full.with_max_points(k)
+        assert len(shared._pts_b) <= k and shared._index_a is full._index_a
+        t_built, f_built = built.refine(start)
+        t_shared, f_shared = shared.refine(start)
+        assert np.array_equal(t_built, t_shared) and f_built == f_shared
+    assert len(pts_b) > 2500 and np.array_equal(full._pts_b, pts_b[::2])  # the shared copies left it as it was
+
+
+def test_strong_gradients_are_numpy_s_hypot_and_mask_bit_for_bit():
+    rng = np.random.default_rng(9)
+    gx = (rng.standard_normal((60, 70)) * rng.random((60, 70)) ** 6).astype(np.float32)
+    gy = (rng.standard_normal((60, 70)) * rng.random((60, 70)) ** 6).astype(np.float32)
+    mag = np.hypot(gx, gy)
+    keep = mag > np.float32(1e-3)
+    assert 0 < keep.sum() < keep.size
+    got = search._strong_gradients(gx, gy, np.float32(1e-3))
+    for a, b in zip(got, (gx[keep], gy[keep], mag[keep])):
+        assert a.dtype == np.float32 and np.array_equal(a, b)
+
+
 def test_flipped_canvas_spectrum_equals_the_canvas_turned_180_degrees():
     rng = np.random.default_rng(7)
     img = (rng.random((37, 52)) < 0.2).astype(np.float32)
