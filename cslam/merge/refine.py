@@ -35,8 +35,14 @@ def _nearest_compatible(moved, nb, gate, index_a, pts_a, na, ox, oy, res):  # pr
         bx, by = nb[i, 0], nb[i, 1]
         b_none = bx == 0.0 and by == 0.0
         best = gate2
-        for y in range(max(0, cy - reach), min(ny, cy + reach + 1)):
-            for x in range(max(0, cx - reach), min(nx, cx + reach + 1)):
+        # unsigned cell indices: numba adds a negative-index wrap to every signed one
+        for y in range(np.uint64(max(0, cy - reach)), np.uint64(max(0, min(ny, cy + reach + 1)))):
+            # A's cells of one row share their centre's y (`IcpRefiner`): a row farther
+            # than the best so far holds no nearer cell (margin: a tie still wins).
+            ry = (np.float64(y) + 0.5) * res + oy - py
+            if ry * ry > best * (1.0 + 1e-9):
+                continue
+            for x in range(np.uint64(max(0, cx - reach)), np.uint64(max(0, min(nx, cx + reach + 1)))):
                 j = index_a[y, x]
                 if j < 0:
                     continue
@@ -175,7 +181,8 @@ class IcpRefiner:
         iy, ix = np.nonzero(occ_a)
         self._origin = (float(grid_a_origin[0]), float(grid_a_origin[1]))
         self._pts_a = (np.stack([ix, iy], axis=1) + 0.5) * resolution_m + np.asarray(grid_a_origin, dtype=np.float64)
-        self._index_a = np.full(occ_a.shape, -1, np.int64)
+        # int32: half the memory the matcher's window walks through
+        self._index_a = np.full(occ_a.shape, -1, np.int32)
         self._index_a[iy, ix] = np.arange(iy.size)
         na = normals_a if normals_a is not None else np.zeros_like(self._pts_a)
         self._na = np.ascontiguousarray(na, dtype=np.float64)
