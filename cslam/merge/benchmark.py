@@ -803,22 +803,37 @@ def large_pairs(n_pairs: int = 40, seed: int = 0, radius_m: float = 12.0) -> lis
     return _disk_pairs(n_pairs, seed, radius_m)
 
 
-def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence[float] = (3.0, 5.0, 8.0, 12.0), pairs_per_size: int = 5, seed: int = 0) -> list[dict]:
-    """Median time per pair against map size (cells per map side), per method."""
+def time_growth(methods: Iterable[str] = ("ours", "mexplore"), radii_m: Sequence[float] = (3.0, 5.0, 7.5, 8.0, 12.0), pairs_per_size: int = 5, seed: int = 0) -> list[dict]:
+    """Median time per pair against map size (cells per map side), per method.
+
+    The methods take turns on each pair (not one method over every pair, then the
+    next), so a machine whose speed drifts during the run slows them alike. With
+    m-explore among the methods, each row also has `cpu_vs_mexplore`: the median
+    over the pairs of the method's CPU time on a pair over m-explore's on the same
+    pair, a figure that does not depend on the machine's speed as the times do.
+    Radius 7.5 m gives maps of about 389 cells a side, under the search's
+    large-map mode (`search.SearchConfig.large_factor`); 8 m (426 cells) is in it.
+    """
     from cslam.merge.api import merge_pair
 
+    methods = list(methods)
     out = []
     for radius in radii_m:
         pairs = _disk_pairs(pairs_per_size, seed, radius, no_overlap_fraction=0.0)
         side = float(np.mean([np.sqrt(p.map_a.log_odds.size) for p in pairs]))
-        for method in methods:
-            ms, cpu = [], []
-            for p in pairs:
+        ms: dict[str, list[float]] = {m: [] for m in methods}
+        cpu: dict[str, list[float]] = {m: [] for m in methods}
+        for p in pairs:
+            for method in methods:
                 t0, c0 = time.perf_counter(), time.process_time()
                 merge_pair(p.map_a, p.map_b, method=method, rng=np.random.default_rng(seed))
-                ms.append((time.perf_counter() - t0) * 1000.0)
-                cpu.append((time.process_time() - c0) * 1000.0)
-            out.append({"method": method, "radius_m": radius, "cells_per_side": side, "ms_per_pair_median": float(np.median(ms)), "cpu_ms_per_pair_median": float(np.median(cpu))})
+                ms[method].append((time.perf_counter() - t0) * 1000.0)
+                cpu[method].append((time.process_time() - c0) * 1000.0)
+        for method in methods:
+            row = {"method": method, "radius_m": radius, "cells_per_side": side, "ms_per_pair_median": float(np.median(ms[method])), "cpu_ms_per_pair_median": float(np.median(cpu[method]))}
+            if "mexplore" in cpu:
+                row["cpu_vs_mexplore"] = float(np.median(np.asarray(cpu[method]) / np.maximum(cpu["mexplore"], 1e-9)))
+            out.append(row)
     return out
 
 

@@ -489,3 +489,14 @@ def test_turned_rivals_take_the_best_placement_near_the_pivot():
     score = lambda t: -float(np.hypot(*(t[:2] - peak[:2]))) if abs(tf.wrap_angle(t[2] - peak[2])) < 0.1 else -99.0
     turned = rival_hypotheses(best, pivot, [], _batch(score), 0.05, 0.3, 3.0)[1]  # the 180 deg turn
     assert np.hypot(*(turned[:2] - peak[:2])) < 0.05 / 2 + 1e-9
+
+
+def test_time_growth_takes_turns_and_gives_the_ratio_to_m_explore():
+    rows = bm.time_growth(("ours", "mexplore"), radii_m=(3.0,), pairs_per_size=2)
+    assert [r["method"] for r in rows] == ["ours", "mexplore"]
+    ours, mexplore = rows
+    assert ours["cells_per_side"] == mexplore["cells_per_side"] > 100
+    assert mexplore["cpu_vs_mexplore"] == 1.0
+    # ours verifies, refines and checks rivals on top of its own search: dearer per pair
+    assert ours["cpu_vs_mexplore"] > 1.0 and ours["cpu_ms_per_pair_median"] > 0
+    assert "cpu_vs_mexplore" not in bm.time_growth(("ours",), radii_m=(3.0,), pairs_per_size=1)[0]
