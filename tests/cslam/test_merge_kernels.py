@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from scipy import fft as sfft
 
-from cslam.maps import OccupancyMap
 from cslam.merge import benchmark as bm
 from cslam.merge import render, search
 from cslam.merge import transform as tf
