@@ -496,7 +496,7 @@ def test_time_growth_takes_turns_and_gives_the_ratio_to_m_explore():
     assert [r["method"] for r in rows] == ["ours", "mexplore"]
     ours, mexplore = rows
     assert ours["cells_per_side"] == mexplore["cells_per_side"] > 100
-    assert mexplore["cpu_vs_mexplore"] == 1.0
-    # ours verifies, refines and checks rivals on top of its own search: dearer per pair
-    assert ours["cpu_vs_mexplore"] > 1.0 and ours["cpu_ms_per_pair_median"] > 0
+    assert mexplore["cpu_vs_mexplore"] == 1.0  # each pair over itself
+    # how much dearer ours is belongs in the benchmark, not in a timed test
+    assert np.isfinite(ours["cpu_vs_mexplore"]) and ours["cpu_vs_mexplore"] > 0 and ours["cpu_ms_per_pair_median"] > 0
     assert "cpu_vs_mexplore" not in bm.time_growth(("ours",), radii_m=(3.0,), pairs_per_size=1)[0]
