@@ -352,6 +352,11 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
                                     refresh=False)
                 bar.update(1)
             if done():
+                if bar is not None and bar.total is not None and bar.n < bar.total:
+                    # Every route driven before --duration ran out: the run is complete, and
+                    # its bar (whose total was the duration's steps) should say so.
+                    bar.total = bar.n
+                    bar.refresh()
                 break
         result = pipeline.finish(t)  # merges what is in flight first
     finally:
