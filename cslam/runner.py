@@ -352,7 +352,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
                                     refresh=False)
                 bar.update(1)
             if done():
-                if bar is not None and bar.total is not None and bar.n < bar.total:
+                if bar is not None and bar.n < bar.total:
                     # Every route driven before --duration ran out: the run is complete, and
                     # its bar (whose total was the duration's steps) should say so.
                     bar.total = bar.n

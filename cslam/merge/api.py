@@ -417,21 +417,19 @@ def _rivals(
 
     cheap: dict[bytes, verify.Verification] = {}
 
-    def cheap_check(t: np.ndarray) -> verify.Verification:
-        # the search scores the rivals it returns, and the prefilter below needs them again
-        key = np.asarray(t, dtype=np.float64).tobytes()
-        if key not in cheap:
-            cheap[key] = verifier.check(t, stride=_RIVAL_STRIDE)
-        return cheap[key]
+    def cheap_checks(ts: Sequence[np.ndarray]) -> list[verify.Verification]:
+        # strided checks, each transform once: the search scores the rivals it
+        # returns, and the prefilter below needs them again
+        keys = [np.asarray(t, dtype=np.float64).tobytes() for t in ts]
+        todo = [i for i, k in enumerate(keys) if k not in cheap]
+        if todo:
+            for i, v in zip(todo, verifier.check_many(np.array([ts[i] for i in todo]), stride=_RIVAL_STRIDE)):
+                cheap[keys[i]] = v
+        return [cheap[k] for k in keys]
 
     def cheap_scores(ts: np.ndarray) -> list[float]:
         # look first for the rivals _too_close would count: index near acceptance
-        todo = [t for t in ts if t.tobytes() not in cheap]
-        if todo:
-            for t, v in zip(todo, verifier.check_many(np.array(todo), stride=_RIVAL_STRIDE)):
-                cheap[t.tobytes()] = v
-        vs = [cheap[t.tobytes()] for t in ts]
-        return [v.rank if v.acceptance_index >= index_floor else 1e-3 * v.rank for v in vs]
+        return [v.rank if v.acceptance_index >= index_floor else 1e-3 * v.rank for v in cheap_checks(ts)]
 
     cands = search.rival_hypotheses(
         best_t, pivot, search.wall_axes(occ_a), cheap_scores,
@@ -439,8 +437,8 @@ def _rivals(
     )
     cands += _distinct(searched, [best_t], centroid_b, _RIVAL_SEARCHED)
     out: list[tuple[verify.Verification, np.ndarray]] = []
-    for t in cands:
-        if cheap_check(t).rank < _RIVAL_PREFILTER * best_v.rank:
+    for t, v0 in zip(cands, cheap_checks(cands)):
+        if v0.rank < _RIVAL_PREFILTER * best_v.rank:
             continue  # refinement would not lift it to a contender; skipping it halves the time
         t_ref, _ = refiner.refine(t, iters=_RIVAL_ICP_ITERS, passes=1)
         rot_d, trans_d = tf.error(t_ref, best_t, centroid_b)
@@ -484,10 +482,10 @@ def _passes_as_rival(v: verify.Verification) -> bool:
 
 
 def _feature_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, kind: str, rng: np.random.Generator,
-                        masks: tuple[render.Masks, render.Masks] | None = None) -> list[np.ndarray]:
+                        masks: tuple[render.Masks, render.Masks]) -> list[np.ndarray]:
     if not features.available(kind):
         return []
-    (occ_a, _), (occ_b, _) = masks if masks is not None else (render.masks(grid_a), render.masks(grid_b))
+    (occ_a, _), (occ_b, _) = masks
     pa, da = features.detect(render.feature_image(grid_a, occ=occ_a), kind, max_features=500)
     pb, db = features.detect(render.feature_image(grid_b, occ=occ_b), kind, max_features=500)
     ia, ib = features.match(da, db, kind)

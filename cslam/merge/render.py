@@ -30,6 +30,11 @@ def masks(grid: OccupancyMap) -> Masks:
     return lo > _L_OCC, (lo < _L_FREE) & (lo != 0)
 
 
+def pair_masks(grid_a: OccupancyMap, grid_b: OccupancyMap, given: tuple[Masks, Masks] | None = None) -> tuple[Masks, Masks]:
+    """Both maps' masks: `given` when the caller has them already, else made here."""
+    return given if given is not None else (masks(grid_a), masks(grid_b))
+
+
 def points_of(mask: np.ndarray, grid: OccupancyMap) -> np.ndarray:
     """Cell centres [K, 2] (metres, map frame) of the True cells of `mask`."""
     iy, ix = np.nonzero(mask)

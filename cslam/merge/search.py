@@ -250,7 +250,7 @@ def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchCon
     Args:
         masks: both maps' `render.masks`, when the caller has them already.
     """
-    (occ_a, free_a), (occ_b, free_b) = masks if masks is not None else (render.masks(grid_a), render.masks(grid_b))
+    (occ_a, free_a), (occ_b, free_b) = render.pair_masks(grid_a, grid_b, masks)
     if not occ_a.any() or not occ_b.any():
         return []
     yaws = rotation_candidates(occ_a, occ_b, cfg)

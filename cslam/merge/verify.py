@@ -163,7 +163,7 @@ class Verifier:
         if abs(grid_a.resolution_m - grid_b.resolution_m) > 1e-9 * grid_a.resolution_m:
             raise ValueError("Verifier: maps must share one resolution (resample first)")
         kernel = np.ones((3, 3), np.uint8)
-        (occ_a, free_a), (occ_b, free_b) = masks if masks is not None else (render.masks(grid_a), render.masks(grid_b))
+        (occ_a, free_a), (occ_b, free_b) = render.pair_masks(grid_a, grid_b, masks)
         near_a = cv2.dilate(occ_a.astype(np.uint8), kernel).astype(bool)
         code = np.zeros(grid_a.shape, np.int8)
         code[free_a] = _A_FREE
