@@ -191,7 +191,8 @@ def merge_pair(
         reason = "accepted" if ok else f"{NO_OVERLAP}: confidence {est.confidence:.2f} < {mexplore.CONFIDENCE_THRESHOLD}"
         return PairResult(est.transform, est.confidence, v.acceptance_index, ok, reason, v.overlap_cells, method, v.wall_agree_cells, v.wall_information_m)
 
-    hyps = [t for t, _ in search.search_hypotheses(grid_a, grid_b, masks=masks)]
+    pair_search = search.PairSearch(grid_a, grid_b, masks=masks)
+    hyps = [t for t, _ in pair_search.hypotheses()]
     for kind in feature_kinds:
         hyps += _feature_hypotheses(grid_a, grid_b, kind, rng, masks)
     hyps += priors
@@ -201,9 +202,13 @@ def merge_pair(
     wide = False
     if not scored and _WIDE_SEARCH is not None:
         # every hypothesis only touched A's walls from behind: the truth may be the
-        # first peak past them, so search again with room for more peaks
+        # first peak past them, so take more peaks, read from the surfaces the search
+        # already made (no second round of turns and FFTs: 0.77 of such a pair's time)
         wide = True
-        scored = _ranked(verifier, [t for t, _ in search.search_hypotheses(grid_a, grid_b, _WIDE_SEARCH, masks=masks)])
+        wide_search = (pair_search if pair_search.reads_as(_WIDE_SEARCH)
+                       else search.PairSearch(grid_a, grid_b, _WIDE_SEARCH, masks=masks))
+        scored = _ranked(verifier, [t for t, _ in wide_search.hypotheses(_WIDE_SEARCH.peaks_per_rotation,
+                                                                         _WIDE_SEARCH.max_hypotheses)])
     if not scored:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no hypothesis shares free space")
     (occ_a, free_a), (occ_b, free_b) = masks

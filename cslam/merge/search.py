@@ -15,7 +15,7 @@ against it. The best peaks over all rotations are the hypotheses.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import cv2
@@ -243,6 +243,117 @@ def _rotate_into_canvas(img: np.ndarray, yaw: float, size: int) -> tuple[np.ndar
     return out, np.hstack([r, t_corner[:, None]])
 
 
+class PairSearch:
+    """One pair's search: B's coarse layers correlated with A's at each candidate
+    rotation, the surfaces kept so that more peaks can be read from them later.
+
+    A second search of the same pair that only keeps more peaks (the wide search
+    of `api.merge_pair`) reads them here instead of turning and correlating
+    again: peaks are taken greedily per rotation (the best, then the best away
+    from it, ...), so the first k of 25 are the k a 3-peak search takes, and
+    continuing on the same suppressed surface gives the rest exactly.
+    """
+
+    def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchConfig = SearchConfig(), *,
+                 masks: tuple[render.Masks, render.Masks] | None = None) -> None:
+        """Args:
+            cfg: the search's parameters; its `peaks_per_rotation` and
+                `max_hypotheses` are only the defaults of `hypotheses`.
+            masks: both maps' `render.masks`, when the caller has them already.
+        """
+        self.cfg = cfg
+        self._res = grid_a.resolution_m
+        self._origins = (np.asarray(grid_a.origin_xy), np.asarray(grid_b.origin_xy))
+        # per rotation: [yaw, affine of B's canvas, correlation surface (suppressed
+        # around the peaks taken), peaks taken as (score, yaw, t_coarse), exhausted]
+        self._surfaces: list[list] = []
+        self._factor = 1
+        self._shape = (0, 0)
+        self._a_shape = (0, 0)
+        (occ_a, free_a), (occ_b, free_b) = render.pair_masks(grid_a, grid_b, masks)
+        if not occ_a.any() or not occ_b.any():
+            return
+        yaws = rotation_candidates(occ_a, occ_b, cfg)
+        factor = max(1, int(round(max(grid_a.shape + grid_b.shape) / cfg.coarse_cells)))
+        large = factor >= cfg.large_factor
+        if large:
+            yaws = _with_rotation_offsets(yaws, occ_b, grid_a.resolution_m, factor, cfg.rotation_error_deg,
+                                          cfg.rotation_offset_peaks)
+        oa, fa = render.coarse_layers(occ_a, free_a, factor, free_in_wall_blocks=not large)
+        ob, fb = render.coarse_layers(occ_b, free_b, factor, free_in_wall_blocks=not large)
+        hb, wb = ob.shape
+        size = int(np.ceil(np.hypot(hb, wb))) + 2
+        ha_, wa_ = oa.shape
+        # real=True: sizes that suit real FFTs (360 rather than 350 here), about 0.8 of the time
+        shape = (sfft.next_fast_len(ha_ + size, real=True), sfft.next_fast_len(wa_ + size, real=True))
+        self._factor, self._shape, self._a_shape = factor, shape, (ha_, wa_)
+        spec_a1 = sfft.rfft2(oa - cfg.alpha * fa, shape)
+        spec_a2 = sfft.rfft2(oa, shape)
+        # B turned by yaw + 180 deg is the yaw canvas flipped about its centre, and a
+        # flip is a conjugate and a phase in the spectrum: half the forward FFTs
+        flip_phase = (np.exp(2j * np.pi * (size - 1) * np.fft.fftfreq(shape[0]))[:, None] * np.exp(
+            2j * np.pi * (size - 1) * np.fft.rfftfreq(shape[1])
+        )[None, :]).astype(spec_a1.dtype)
+        prods: list[np.ndarray] = []
+        m_flip = None
+        for i, yaw in enumerate(yaws):
+            if prods:  # the flipped canvas of the yaw before: its product is ready
+                prod, m = prods.pop(), m_flip
+            else:
+                rob, m = _rotate_into_canvas(ob, yaw, size)
+                rfb, _ = _rotate_into_canvas(fb, yaw, size)
+                prod, prod_flip = _products(spec_a1, spec_a2, sfft.rfft2(rob, shape), sfft.rfft2(rfb, shape),
+                                            np.float32(cfg.alpha), flip_phase)
+                partner = i + 1 < len(yaws) and _flip_partner(yaws, i + 1) == i
+                if partner:
+                    prods.append(prod_flip)
+                    m_flip = _canvas_affine(ob.shape, yaws[i + 1], size)
+            self._surfaces.append([yaw, m, sfft.irfft2(prod, shape), [], False])
+
+    def _peaks(self, surface: list, count: int) -> list[tuple[float, float, np.ndarray]]:
+        """The first `count` peaks of one rotation's surface, taking more from it as needed."""
+        yaw, m, corr, taken, exhausted = surface
+        nms = 3
+        ha_, wa_ = self._a_shape
+        while len(taken) < count and not exhausted:
+            k = int(np.argmax(corr))
+            ky, kx = divmod(k, corr.shape[1])
+            score = float(corr[ky, kx])
+            if score <= 0:
+                surface[4] = exhausted = True
+                break
+            corr[max(0, ky - nms) : ky + nms + 1, max(0, kx - nms) : kx + nms + 1] = -np.inf
+            ty = ky if ky < ha_ else ky - self._shape[0]
+            tx = kx if kx < wa_ else kx - self._shape[1]
+            taken.append((score, yaw, m[:, 2] + np.array([tx, ty], dtype=np.float64)))
+        return taken[:count]
+
+    def hypotheses(self, peaks_per_rotation: int | None = None,
+                   max_hypotheses: int | None = None) -> list[tuple[np.ndarray, float]]:
+        """Candidate transforms B -> A (metric, (dx, dy, dyaw)) with correlation
+        scores, best first: the best `peaks_per_rotation` peaks of each rotation,
+        the best `max_hypotheses` of them all (default: the config's)."""
+        per = self.cfg.peaks_per_rotation if peaks_per_rotation is None else peaks_per_rotation
+        top = self.cfg.max_hypotheses if max_hypotheses is None else max_hypotheses
+        found = [f for surface in self._surfaces for f in self._peaks(surface, per)]
+        found.sort(key=lambda f: -f[0])
+        out = []
+        res, factor = self._res, self._factor
+        oa_xy, ob_xy = self._origins
+        for score, yaw, t_coarse in found[:top]:
+            r = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+            # corner coords: u_A = R u_B + factor * t_coarse; world x = origin + res * u
+            xy = oa_xy + res * factor * t_coarse - r @ ob_xy
+            out.append((np.array([xy[0], xy[1], float((yaw + np.pi) % (2 * np.pi) - np.pi)]), score))
+        return out
+
+    def reads_as(self, cfg: SearchConfig) -> bool:
+        """Whether a search with `cfg` would make these surfaces (it differs at most
+        in how many peaks it keeps), so its hypotheses can be read from them."""
+        return replace(cfg, peaks_per_rotation=self.cfg.peaks_per_rotation,
+                       max_hypotheses=self.cfg.max_hypotheses) == self.cfg
+
+
 def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchConfig = SearchConfig(), *,
                       masks: tuple[render.Masks, render.Masks] | None = None) -> list[tuple[np.ndarray, float]]:
     """Candidate transforms B -> A (metric, (dx, dy, dyaw)) with correlation scores, best first.
@@ -250,65 +361,7 @@ def search_hypotheses(grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchCon
     Args:
         masks: both maps' `render.masks`, when the caller has them already.
     """
-    (occ_a, free_a), (occ_b, free_b) = render.pair_masks(grid_a, grid_b, masks)
-    if not occ_a.any() or not occ_b.any():
-        return []
-    yaws = rotation_candidates(occ_a, occ_b, cfg)
-    factor = max(1, int(round(max(grid_a.shape + grid_b.shape) / cfg.coarse_cells)))
-    large = factor >= cfg.large_factor
-    if large:
-        yaws = _with_rotation_offsets(yaws, occ_b, grid_a.resolution_m, factor, cfg.rotation_error_deg,
-                                      cfg.rotation_offset_peaks)
-    oa, fa = render.coarse_layers(occ_a, free_a, factor, free_in_wall_blocks=not large)
-    ob, fb = render.coarse_layers(occ_b, free_b, factor, free_in_wall_blocks=not large)
-    hb, wb = ob.shape
-    size = int(np.ceil(np.hypot(hb, wb))) + 2
-    ha_, wa_ = oa.shape
-    # real=True: sizes that suit real FFTs (360 rather than 350 here), about 0.8 of the time
-    shape = (sfft.next_fast_len(ha_ + size, real=True), sfft.next_fast_len(wa_ + size, real=True))
-    spec_a1 = sfft.rfft2(oa - cfg.alpha * fa, shape)
-    spec_a2 = sfft.rfft2(oa, shape)
-    found: list[tuple[float, float, np.ndarray]] = []
-    nms = 3
-    # B turned by yaw + 180 deg is the yaw canvas flipped about its centre, and a
-    # flip is a conjugate and a phase in the spectrum: half the forward FFTs
-    flip_phase = (np.exp(2j * np.pi * (size - 1) * np.fft.fftfreq(shape[0]))[:, None] * np.exp(
-        2j * np.pi * (size - 1) * np.fft.rfftfreq(shape[1])
-    )[None, :]).astype(spec_a1.dtype)
-    prods: list[np.ndarray] = []
-    m_flip = None
-    for i, yaw in enumerate(yaws):
-        if prods:  # the flipped canvas of the yaw before: its product is ready
-            prod, m = prods.pop(), m_flip
-        else:
-            rob, m = _rotate_into_canvas(ob, yaw, size)
-            rfb, _ = _rotate_into_canvas(fb, yaw, size)
-            prod, prod_flip = _products(spec_a1, spec_a2, sfft.rfft2(rob, shape), sfft.rfft2(rfb, shape), np.float32(cfg.alpha), flip_phase)
-            partner = i + 1 < len(yaws) and _flip_partner(yaws, i + 1) == i
-            if partner:
-                prods.append(prod_flip)
-                m_flip = _canvas_affine(ob.shape, yaws[i + 1], size)
-        corr = sfft.irfft2(prod, shape)
-        for _ in range(cfg.peaks_per_rotation):
-            k = int(np.argmax(corr))
-            ky, kx = divmod(k, corr.shape[1])
-            score = float(corr[ky, kx])
-            if score <= 0:
-                break
-            corr[max(0, ky - nms) : ky + nms + 1, max(0, kx - nms) : kx + nms + 1] = -np.inf
-            ty = ky if ky < ha_ else ky - shape[0]
-            tx = kx if kx < wa_ else kx - shape[1]
-            found.append((score, yaw, m[:, 2] + np.array([tx, ty], dtype=np.float64)))
-    found.sort(key=lambda f: -f[0])
-    out = []
-    res = grid_a.resolution_m
-    oa_xy, ob_xy = np.asarray(grid_a.origin_xy), np.asarray(grid_b.origin_xy)
-    for score, yaw, t_coarse in found[: cfg.max_hypotheses]:
-        r = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-        # corner coords: u_A = R u_B + factor * t_coarse; world x = origin + res * u
-        xy = oa_xy + res * factor * t_coarse - r @ ob_xy
-        out.append((np.array([xy[0], xy[1], float((yaw + np.pi) % (2 * np.pi) - np.pi)]), score))
-    return out
+    return PairSearch(grid_a, grid_b, cfg, masks=masks).hypotheses()
 
 
 def rival_hypotheses(

@@ -4,6 +4,8 @@ Two subcommands, what BENCHMARKS.md's session-18 merge figures came from:
 
     # same-process A/B of merge_pair against another commit (CPU time, paired medians)
     python scripts/dev/ab_merge.py speed --base d6867ed --radius 7.5 8 --reps 10
+    # the same on the first 40 pairs of the worlds set (or --set twins)
+    python scripts/dev/ab_merge.py speed --base d6867ed --set worlds --pairs 40 --reps 5
     # every field of two merge benchmark runs' rows.json, row by row
     python scripts/dev/ab_merge.py rows OLD/rows.json NEW/rows.json
 
@@ -63,15 +65,24 @@ def _same(a, b) -> bool:
                and x.acceptance_index == y.acceptance_index for x, y in zip(a, b))
 
 
-def speed(base: str, radii: list[float], reps: int, n_pairs: int) -> int:
+def _pair_sets(bench, which: str, radii: list[float], n_pairs: int) -> list[tuple[str, list]]:
+    """(label, pairs) to time: the growth pairs of each radius, or the first
+    `n_pairs` of the worlds or twin set (seed 0), where the wide search runs."""
+    if which == "growth":
+        return [(f"{r:g} m disk", bench._disk_pairs(n_pairs, 0, r, no_overlap_fraction=0.0)) for r in radii]
+    if which == "worlds":
+        return [("worlds set", bench.generate_pairs(n_pairs, 0, plan_source="worlds"))]
+    return [("twin set", bench.twin_pairs(n_pairs, 0))]
+
+
+def speed(base: str, radii: list[float], reps: int, n_pairs: int, which: str = "growth") -> int:
     with tempfile.TemporaryDirectory(prefix="ab_merge_") as tmp:
         tree = Path(tmp) / "base"
         subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(tree), base], check=True)
         try:
             new = _load(REPO)
             old = _load(tree)
-            for radius in radii:
-                pairs = new["cslam.merge.benchmark"]._disk_pairs(n_pairs, 0, radius, no_overlap_fraction=0.0)
+            for label, pairs in _pair_sets(new["cslam.merge.benchmark"], which, radii, n_pairs):
                 _merge_all(new, pairs[:1])
                 _merge_all(old, pairs[:1])
                 ratios, t_new, t_old, same = [], [], [], True
@@ -83,7 +94,7 @@ def speed(base: str, radii: list[float], reps: int, n_pairs: int) -> int:
                     t_old.append(b)
                     same = same and _same(ra, rb)
                 side = float(np.mean([np.sqrt(p.map_a.log_odds.size) for p in pairs]))
-                print(f"{side:.0f} cells: this {np.median(t_new):.1f} ms, {base} {np.median(t_old):.1f} ms per pair; "
+                print(f"{label}, {side:.0f} cells: this {np.median(t_new):.1f} ms, {base} {np.median(t_old):.1f} ms per pair; "
                       f"paired ratio median {np.median(ratios):.3f} ({min(ratios):.3f}-{max(ratios):.3f}), "
                       f"{reps} turns of {len(pairs)} pairs; identical results: {same}")
         finally:
@@ -128,13 +139,15 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--base", required=True, help="commit (or branch) to compare with")
     sp.add_argument("--radius", type=float, nargs="+", default=[7.5, 8.0], help="growth pair radii, m")
     sp.add_argument("--reps", type=int, default=10, help="turns of each copy over the pairs")
-    sp.add_argument("--pairs", type=int, default=5, help="pairs per radius")
+    sp.add_argument("--pairs", type=int, default=5, help="pairs per radius (or of the set)")
+    sp.add_argument("--set", dest="which", choices=("growth", "worlds", "twins"), default="growth",
+                    help="growth pairs of each --radius (default), or the worlds or twin set's first --pairs")
     rp = sub.add_parser("rows", help="compare two merge benchmark rows.json files")
     rp.add_argument("old", type=Path)
     rp.add_argument("new", type=Path)
     args = ap.parse_args(argv)
     if args.cmd == "speed":
-        return speed(args.base, args.radius, args.reps, args.pairs)
+        return speed(args.base, args.radius, args.reps, args.pairs, args.which)
     return rows(args.old, args.new)
 
 

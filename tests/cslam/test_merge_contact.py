@@ -115,6 +115,30 @@ def test_when_every_hypothesis_is_a_contact_a_wide_search_finds_the_truth():
     assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
 
 
+def test_the_wide_search_reads_the_first_search_s_surfaces_and_gets_what_a_fresh_search_gets():
+    # The lab pair of the test above: the wide search reads 25 peaks per rotation
+    # from the surfaces the usual search made (its 3 were taken greedily, the rest
+    # continue on the same suppressed surface), which must give exactly the
+    # hypotheses, in order and score, of a search made afresh with the wide config.
+    from dataclasses import replace
+
+    from cslam.merge import api, search
+
+    pair = generate_pairs(100, 0, plan_source="worlds", worlds=("lab", "loop", "maze", "office"))[6]
+    wide = api._WIDE_SEARCH
+    kept = search.PairSearch(pair.map_a, pair.map_b)
+    first = kept.hypotheses()
+    assert kept.reads_as(wide)
+    read = kept.hypotheses(wide.peaks_per_rotation, wide.max_hypotheses)
+    fresh = search.search_hypotheses(pair.map_a, pair.map_b, wide)
+    assert len(read) == len(fresh) > len(first) == search.SearchConfig().max_hypotheses
+    assert all(np.array_equal(t, u) and s == v for (t, s), (u, v) in zip(read, fresh))
+    # reading again, fewer peaks: the usual search's own hypotheses, unchanged
+    assert all(np.array_equal(t, u) and s == v for (t, s), (u, v) in zip(kept.hypotheses(), first))
+    # a config that changes the surfaces themselves is not read from them
+    assert not kept.reads_as(replace(wide, alpha=0.25))
+
+
 def test_the_wide_search_asks_more_and_refuses_the_loop_rings_look_alike_corners(monkeypatch):
     # Two disjoint corners of the `loop` ring (tests/data/README.md): every usual
     # hypothesis is a contact, and the wide search then finds B's corner laid on
