@@ -243,6 +243,17 @@ def _rotate_into_canvas(img: np.ndarray, yaw: float, size: int) -> tuple[np.ndar
     return out, np.hstack([r, t_corner[:, None]])
 
 
+@dataclass
+class _Surface:
+    """One rotation's correlation surface and the peaks read from it so far."""
+
+    yaw: float
+    affine: np.ndarray  # B's canvas at this yaw (`_rotate_into_canvas`)
+    corr: np.ndarray  # suppressed around every peak taken
+    taken: list[tuple[float, float, np.ndarray]]  # (score, yaw, t_coarse), best first
+    exhausted: bool = False  # no positive peak left
+
+
 class PairSearch:
     """One pair's search: B's coarse layers correlated with A's at each candidate
     rotation, the surfaces kept so that more peaks can be read from them later.
@@ -252,6 +263,8 @@ class PairSearch:
     again: peaks are taken greedily per rotation (the best, then the best away
     from it, ...), so the first k of 25 are the k a 3-peak search takes, and
     continuing on the same suppressed surface gives the rest exactly.
+    It holds one float32 surface per rotation (8-16 of them, about 1 MB each
+    for 400 x 400 cell maps) while it lives.
     """
 
     def __init__(self, grid_a: OccupancyMap, grid_b: OccupancyMap, cfg: SearchConfig = SearchConfig(), *,
@@ -264,9 +277,7 @@ class PairSearch:
         self.cfg = cfg
         self._res = grid_a.resolution_m
         self._origins = (np.asarray(grid_a.origin_xy), np.asarray(grid_b.origin_xy))
-        # per rotation: [yaw, affine of B's canvas, correlation surface (suppressed
-        # around the peaks taken), peaks taken as (score, yaw, t_coarse), exhausted]
-        self._surfaces: list[list] = []
+        self._surfaces: list[_Surface] = []
         self._factor = 1
         self._shape = (0, 0)
         self._a_shape = (0, 0)
@@ -308,25 +319,25 @@ class PairSearch:
                 if partner:
                     prods.append(prod_flip)
                     m_flip = _canvas_affine(ob.shape, yaws[i + 1], size)
-            self._surfaces.append([yaw, m, sfft.irfft2(prod, shape), [], False])
+            self._surfaces.append(_Surface(yaw, m, sfft.irfft2(prod, shape), []))
 
-    def _peaks(self, surface: list, count: int) -> list[tuple[float, float, np.ndarray]]:
+    def _peaks(self, surface: _Surface, count: int) -> list[tuple[float, float, np.ndarray]]:
         """The first `count` peaks of one rotation's surface, taking more from it as needed."""
-        yaw, m, corr, taken, exhausted = surface
         nms = 3
         ha_, wa_ = self._a_shape
-        while len(taken) < count and not exhausted:
+        corr = surface.corr
+        while len(surface.taken) < count and not surface.exhausted:
             k = int(np.argmax(corr))
             ky, kx = divmod(k, corr.shape[1])
             score = float(corr[ky, kx])
             if score <= 0:
-                surface[4] = exhausted = True
+                surface.exhausted = True
                 break
             corr[max(0, ky - nms) : ky + nms + 1, max(0, kx - nms) : kx + nms + 1] = -np.inf
             ty = ky if ky < ha_ else ky - self._shape[0]
             tx = kx if kx < wa_ else kx - self._shape[1]
-            taken.append((score, yaw, m[:, 2] + np.array([tx, ty], dtype=np.float64)))
-        return taken[:count]
+            surface.taken.append((score, surface.yaw, surface.affine[:, 2] + np.array([tx, ty], dtype=np.float64)))
+        return surface.taken[:count]
 
     def hypotheses(self, peaks_per_rotation: int | None = None,
                    max_hypotheses: int | None = None) -> list[tuple[np.ndarray, float]]:
