@@ -181,7 +181,7 @@ class IcpRefiner:
         iy, ix = np.nonzero(occ_a)
         self._origin = (float(grid_a_origin[0]), float(grid_a_origin[1]))
         self._pts_a = (np.stack([ix, iy], axis=1) + 0.5) * resolution_m + np.asarray(grid_a_origin, dtype=np.float64)
-        # int32: half the memory the matcher's window walks through
+        # int32: half the memory the nearest-cell search's window walks through
         self._index_a = np.full(occ_a.shape, -1, np.int32)
         self._index_a[iy, ix] = np.arange(iy.size)
         na = normals_a if normals_a is not None else np.zeros_like(self._pts_a)
