@@ -209,6 +209,9 @@ def merge_pair(
                        else search.PairSearch(grid_a, grid_b, _WIDE_SEARCH, masks=masks))
         scored = _ranked(verifier, [t for t, _ in wide_search.hypotheses(_WIDE_SEARCH.peaks_per_rotation,
                                                                          _WIDE_SEARCH.max_hypotheses)])
+        del wide_search
+    # The kept surfaces (about 1 MB per rotation of a 400 x 400 pair) are done with.
+    del pair_search
     if not scored:
         return PairResult(np.zeros(3), 0.0, 0.0, False, f"{NO_OVERLAP}: no hypothesis shares free space")
     (occ_a, free_a), (occ_b, free_b) = masks
