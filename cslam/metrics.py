@@ -274,6 +274,43 @@ def ate_rmse(poses_est: np.ndarray, poses_true: np.ndarray, pose_world_map: np.n
     }
 
 
+def trajectory_scale(xy_est: np.ndarray, xy_true: np.ndarray) -> float:
+    """Size of the estimated path against the true one: the scale s of the
+    similarity (Umeyama's least squares, rotation and translation free) that
+    best takes the true positions onto the estimated ones.
+
+    A range scale error shows here rather than in a map's mean error: a laser
+    reading 1 % long draws the map, and the path through it, about 1 % too
+    large (s about 1.01), while each wall stays near its neighbours.
+
+    Args:
+        xy_est: [N, 2] estimated positions (any frame).
+        xy_true: [N, 2] true positions at the same timestamps (any frame).
+
+    Returns:
+        s (> 1: the estimate is too large); NaN for fewer than 3 positions or a
+        true path that does not move.
+
+    Raises:
+        ValueError: shapes that differ or are not [N, 2].
+    """
+    est = np.asarray(xy_est, dtype=np.float64)
+    tru = np.asarray(xy_true, dtype=np.float64)
+    if est.shape != tru.shape or est.ndim != 2 or est.shape[1] != 2:
+        raise ValueError(f"trajectory_scale: shapes {est.shape} and {tru.shape} differ or are not [N, 2]")
+    if len(est) < 3:
+        return float("nan")
+    e = est - est.mean(axis=0)
+    t = tru - tru.mean(axis=0)
+    var_true = float(np.mean(np.sum(t * t, axis=1)))
+    if not var_true > 1e-12:
+        return float("nan")
+    u, sv, vt = np.linalg.svd(e.T @ t / len(t))
+    # a reflection is not a motion: flip the weakest axis instead (Umeyama 1991)
+    d = np.array([1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
+    return float(np.sum(sv * d) / var_true)
+
+
 def rpe(poses_est: np.ndarray, poses_true: np.ndarray, delta: int = 1) -> dict[str, float]:
     """Relative pose error over `delta` poses (evo's RPE, SE(2)): RMSE of translation and rotation."""
     est = np.asarray(poses_est, dtype=np.float64)

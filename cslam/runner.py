@@ -505,6 +505,7 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
         entry.update(M.ate_rmse(res.poses[:n], tru, start))
         entry["odom_ate_rmse_m"] = M.ate_rmse(odom_w, tru, np.zeros(3))["ate_rmse_m"] if n else float("nan")
         entry.update(M.rpe(est_w, tru))
+        entry["traj_scale"] = M.trajectory_scale(est_w[:, :2], tru[:, :2])
         if n:
             fe = M.transform_error(est_w[-1], tru[-1])
             entry["final_pose_err_m"] = fe["trans_err_m"]

@@ -126,3 +126,26 @@ def test_surface_error_of_an_empty_map_is_nan():
     empty = OccupancyMap(np.full((10, 10), -2.0, np.float32), RES, (0.0, 0.0))
     out = metrics.surface_error(empty, np.zeros(3), _wall_face_at(0.0))
     assert all(np.isnan(v) for v in out.values())
+
+
+def test_trajectory_scale_recovers_a_scaled_turned_shifted_path():
+    rng = np.random.default_rng(0)
+    true_xy = np.cumsum(rng.normal(0.0, 0.1, (200, 2)), axis=0)
+    yaw = 2.3
+    rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    for s in (0.97, 1.0, 1.02):
+        est_xy = s * true_xy @ rot.T + np.array([4.0, -1.5])
+        assert metrics.trajectory_scale(est_xy, true_xy) == pytest.approx(s, rel=1e-9)
+    # small noise on the estimate barely moves it
+    noisy = 1.01 * true_xy + rng.normal(0.0, 0.01, true_xy.shape)
+    assert metrics.trajectory_scale(noisy, true_xy) == pytest.approx(1.01, abs=2e-3)
+    # a mirrored estimate is not a motion of the truth: its scale is not that of the mirror
+    mirrored = true_xy * np.array([1.0, -1.0])
+    assert metrics.trajectory_scale(mirrored, true_xy) < 0.99
+
+
+def test_trajectory_scale_of_too_short_or_still_paths_is_nan_and_bad_shapes_raise():
+    assert np.isnan(metrics.trajectory_scale(np.zeros((2, 2)), np.zeros((2, 2))))
+    assert np.isnan(metrics.trajectory_scale(np.ones((5, 2)), np.ones((5, 2))))
+    with pytest.raises(ValueError, match="trajectory_scale"):
+        metrics.trajectory_scale(np.zeros((5, 2)), np.zeros((4, 2)))

@@ -48,6 +48,8 @@ def test_run_metrics_meet_bounds(lab_run):
         # against the exact wall faces, not the raster: within 8 cm as well
         assert r["map_surf_err_mean_m"] < 0.08, r
         assert r["ate_rmse_m"] < 0.15, r
+        # the path is drawn at the right size within 3 % (a long-reading laser shows here)
+        assert 0.97 < r["traj_scale"] < 1.03, r
         assert r["scans_processed"] > 10
     mg = m["merged"]
     assert mg["n_accepted"] == 1, mg
