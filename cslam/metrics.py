@@ -280,8 +280,9 @@ def trajectory_scale(xy_est: np.ndarray, xy_true: np.ndarray) -> float:
     best takes the true positions onto the estimated ones.
 
     A range scale error shows here rather than in a map's mean error: a laser
-    reading 1 % long draws the map, and the path through it, about 1 % too
-    large (s about 1.01), while each wall stays near its neighbours.
+    that reads long draws the map, and the path through it, too large (s > 1;
+    a unit reading 4.8 % long gave 1.03 in the `loop` world, EXPERIMENTS.md),
+    while each wall stays near its neighbours.
 
     Args:
         xy_est: [N, 2] estimated positions (any frame).

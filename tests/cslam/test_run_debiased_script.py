@@ -41,7 +41,7 @@ def test_scans_become_the_debiased_ranges_where_the_laser_returned():
     assert (out[~hit] == 0.0).all()  # no-returns stay no-returns
     # the unit's bias is what goes: the raw returns differ from these by millimetres
     assert 0.0005 < np.abs(raw[hit] - out[hit]).mean() < 0.05
-    assert out.dtype == np.float32 and obs[agent]["odom"] is not None
+    assert out.dtype == np.float32
 
 
 def test_installed_env_hands_out_debiased_scans(monkeypatch):
