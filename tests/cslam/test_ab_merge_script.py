@@ -1,17 +1,12 @@
 """`scripts/dev/ab_merge.py rows`: what a merge change is checked with (BENCHMARKS.md, session 18)."""
 
-import importlib.util
 import json
-from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "dev" / "ab_merge.py"
+from tests.scripts_util import load_script
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("ab_merge", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("scripts/dev/ab_merge.py")
 
 
 def _row(**kw):

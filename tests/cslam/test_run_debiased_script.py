@@ -1,20 +1,13 @@
 """`scripts/experiments/run_debiased.py`: SLAM's floor for a bias correction (EXPERIMENTS.md)."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 import sim.env as env_module
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "experiments" / "run_debiased.py"
+from tests.scripts_util import load_script
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("run_debiased", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("scripts/experiments/run_debiased.py")
 
 
 def _drive(env, steps=3):

@@ -1,19 +1,16 @@
 """`scripts/dev/run_pairs.py`: every robot pair of a `cslam run` folder against the truth (BENCHMARKS.md, session 20)."""
 
-import importlib.util
 import json
 import shutil
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "dev" / "run_pairs.py"
+from tests.scripts_util import load_script
+
 DATA = Path(__file__).resolve().parents[1] / "data" / "loop_alias"
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("run_pairs", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("scripts/dev/run_pairs.py")
 
 
 def _run_folder(tmp_path: Path) -> Path:
