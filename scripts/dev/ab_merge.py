@@ -24,15 +24,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _git_worktree import REPO, base_worktree  # noqa: E402
 
 
 def _load(root: Path) -> dict:
@@ -76,29 +75,24 @@ def _pair_sets(bench, which: str, radii: list[float], n_pairs: int) -> list[tupl
 
 
 def speed(base: str, radii: list[float], reps: int, n_pairs: int, which: str = "growth") -> int:
-    with tempfile.TemporaryDirectory(prefix="ab_merge_") as tmp:
-        tree = Path(tmp) / "base"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(tree), base], check=True)
-        try:
-            new = _load(REPO)
-            old = _load(tree)
-            for label, pairs in _pair_sets(new["cslam.merge.benchmark"], which, radii, n_pairs):
-                _merge_all(new, pairs[:1])
-                _merge_all(old, pairs[:1])
-                ratios, t_new, t_old, same = [], [], [], True
-                for _ in range(reps):
-                    a, ra = _merge_all(new, pairs)
-                    b, rb = _merge_all(old, pairs)
-                    ratios.append(a / b)
-                    t_new.append(a)
-                    t_old.append(b)
-                    same = same and _same(ra, rb)
-                side = float(np.mean([np.sqrt(p.map_a.log_odds.size) for p in pairs]))
-                print(f"{label}, {side:.0f} cells: this {np.median(t_new):.1f} ms, {base} {np.median(t_old):.1f} ms per pair; "
-                      f"paired ratio median {np.median(ratios):.3f} ({min(ratios):.3f}-{max(ratios):.3f}), "
-                      f"{reps} turns of {len(pairs)} pairs; identical results: {same}")
-        finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], check=False)
+    with base_worktree(base, "ab_merge_") as tree:
+        new = _load(REPO)
+        old = _load(tree)
+        for label, pairs in _pair_sets(new["cslam.merge.benchmark"], which, radii, n_pairs):
+            _merge_all(new, pairs[:1])
+            _merge_all(old, pairs[:1])
+            ratios, t_new, t_old, same = [], [], [], True
+            for _ in range(reps):
+                a, ra = _merge_all(new, pairs)
+                b, rb = _merge_all(old, pairs)
+                ratios.append(a / b)
+                t_new.append(a)
+                t_old.append(b)
+                same = same and _same(ra, rb)
+            side = float(np.mean([np.sqrt(p.map_a.log_odds.size) for p in pairs]))
+            print(f"{label}, {side:.0f} cells: this {np.median(t_new):.1f} ms, {base} {np.median(t_old):.1f} ms per pair; "
+                  f"paired ratio median {np.median(ratios):.3f} ({min(ratios):.3f}-{max(ratios):.3f}), "
+                  f"{reps} turns of {len(pairs)} pairs; identical results: {same}")
     return 0
 
 

@@ -25,16 +25,16 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _git_worktree import REPO, base_worktree  # noqa: E402
+
 sys.path.insert(0, str(REPO))
 
 from cslam import bench_rbpf as br  # noqa: E402
@@ -82,32 +82,27 @@ def speed(base: str, particles: int, reps: int) -> int:
     from cslam import matcher as new_matcher
 
     cfg, (grids, poses, args, kwargs) = _filter_state(particles)
-    with tempfile.TemporaryDirectory(prefix="ab_rbpf_") as tmp:
-        tree = Path(tmp) / "base"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(tree), base], check=True)
-        try:
-            # numba caches a module's kernels by its file; the module must be in
-            # sys.modules under its name before it runs
-            spec = importlib.util.spec_from_file_location("cslam_matcher_base", tree / "cslam" / "matcher.py")
-            old_matcher = importlib.util.module_from_spec(spec)
-            sys.modules["cslam_matcher_base"] = old_matcher
-            spec.loader.exec_module(old_matcher)
-            new, old = new_matcher.ScanMatcher(cfg.matcher), old_matcher.ScanMatcher(cfg.matcher)
-            rn, ro = new.match(grids, poses, *args, **kwargs), old.match(grids, poses, *args, **kwargs)
-            same = all(np.array_equal(getattr(rn, k), getattr(ro, k)) for k in ("poses", "score", "log_lik"))
-            print(f"{particles} particles: the same poses, scores and likelihoods as {base}: {same}")
-            ratios = []
-            for _ in range(reps):
-                c0 = time.process_time()
-                new.match(grids, poses, *args, **kwargs)
-                c1 = time.process_time()
-                old.match(grids, poses, *args, **kwargs)
-                c2 = time.process_time()
-                ratios.append((c1 - c0) / (c2 - c1))
-            print(f"match: this / {base} = {np.median(ratios):.3f} (paired median of {reps}, "
-                  f"{min(ratios):.3f}-{max(ratios):.3f})")
-        finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], check=False)
+    with base_worktree(base, "ab_rbpf_") as tree:
+        # numba caches a module's kernels by its file; the module must be in
+        # sys.modules under its name before it runs
+        spec = importlib.util.spec_from_file_location("cslam_matcher_base", tree / "cslam" / "matcher.py")
+        old_matcher = importlib.util.module_from_spec(spec)
+        sys.modules["cslam_matcher_base"] = old_matcher
+        spec.loader.exec_module(old_matcher)
+        new, old = new_matcher.ScanMatcher(cfg.matcher), old_matcher.ScanMatcher(cfg.matcher)
+        rn, ro = new.match(grids, poses, *args, **kwargs), old.match(grids, poses, *args, **kwargs)
+        same = all(np.array_equal(getattr(rn, k), getattr(ro, k)) for k in ("poses", "score", "log_lik"))
+        print(f"{particles} particles: the same poses, scores and likelihoods as {base}: {same}")
+        ratios = []
+        for _ in range(reps):
+            c0 = time.process_time()
+            new.match(grids, poses, *args, **kwargs)
+            c1 = time.process_time()
+            old.match(grids, poses, *args, **kwargs)
+            c2 = time.process_time()
+            ratios.append((c1 - c0) / (c2 - c1))
+        print(f"match: this / {base} = {np.median(ratios):.3f} (paired median of {reps}, "
+              f"{min(ratios):.3f}-{max(ratios):.3f})")
     return 0 if same else 1
 
 
