@@ -21,6 +21,16 @@ OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.196
 
 
+def nonzero_cells(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(iy, ix) of the True cells of a 2-D mask: the arrays of `np.nonzero(mask)`,
+    in the same row-major order, from the flat indices. numpy's 2-D nonzero took
+    0.66 ms on a 400 x 400 map mask against 0.06 ms this way (a merge calls it
+    about nine times per pair)."""
+    if mask.ndim != 2 or mask.shape[1] == 0:
+        return np.nonzero(mask)
+    return np.divmod(np.flatnonzero(mask), mask.shape[1])
+
+
 @dataclass
 class OccupancyMap:
     """A 2-D occupancy grid in log-odds.
@@ -78,10 +88,10 @@ class OccupancyMap:
 
     def known_centroid(self) -> np.ndarray:
         """World (x, y) of the mean of the known cells' centres (where merge errors are measured); NaN if none."""
-        iy, ix = np.nonzero(self.known())
+        iy, ix = nonzero_cells(self.known())
         return self.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
 
     def occupied_points(self, thresh: float = OCCUPIED_THRESH) -> np.ndarray:
         """World (x, y) of the centres of all occupied cells, shape [K, 2]."""
-        iy, ix = np.nonzero(self.occupied(thresh))
+        iy, ix = nonzero_cells(self.occupied(thresh))
         return self.centres_of(np.stack([ix, iy], axis=1))

@@ -28,6 +28,9 @@ import cv2
 import numba
 import numpy as np
 
+from cslam.maps import nonzero_cells
+
+
 def wall_tensors(occ: np.ndarray, sigma_cells: float = 1.0, rho_cells: float = 2.0) -> np.ndarray:
     """Per occupied cell (np.nonzero order) the local wall-direction tensor.
 
@@ -47,7 +50,7 @@ def wall_tensors(occ: np.ndarray, sigma_cells: float = 1.0, rho_cells: float = 2
     sxx = cv2.GaussianBlur(gx * gx, (0, 0), rho_cells)
     sxy = cv2.GaussianBlur(gx * gy, (0, 0), rho_cells)
     syy = cv2.GaussianBlur(gy * gy, (0, 0), rho_cells)
-    iy, ix = np.nonzero(occ)
+    iy, ix = nonzero_cells(occ)
     out = np.stack([sxx[iy, ix], sxy[iy, ix], syy[iy, ix]], axis=1).astype(np.float64)
     tr = out[:, 0] + out[:, 2]
     ok = tr > 1e-12

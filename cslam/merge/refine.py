@@ -18,6 +18,8 @@ import copy
 import numba
 import numpy as np
 
+from cslam.maps import nonzero_cells
+
 
 @numba.njit(cache=True)
 def _nearest_compatible(moved, nb, gate, index_a, pts_a, na, ox, oy, res):  # pragma: no cover - compiled
@@ -161,7 +163,7 @@ def surface_normals(occ: np.ndarray, free: np.ndarray, sigma_cells: float = 1.5)
 
     f = cv2.GaussianBlur(free.astype(np.float32), (0, 0), sigma_cells)
     gy, gx = np.gradient(f)
-    iy, ix = np.nonzero(occ)
+    iy, ix = nonzero_cells(occ)
     g = np.stack([gx[iy, ix], gy[iy, ix]], axis=1).astype(np.float64)
     mag = np.linalg.norm(g, axis=1)
     out = np.zeros_like(g)
@@ -178,7 +180,7 @@ class IcpRefiner:
 
     def __init__(self, occ_a: np.ndarray, grid_a_origin: tuple[float, float], occ_pts_b: np.ndarray, resolution_m: float, normals_a: np.ndarray | None = None, normals_b: np.ndarray | None = None, max_points: int = 2500) -> None:
         self._res = resolution_m
-        iy, ix = np.nonzero(occ_a)
+        iy, ix = nonzero_cells(occ_a)
         self._origin = (float(grid_a_origin[0]), float(grid_a_origin[1]))
         self._pts_a = (np.stack([ix, iy], axis=1) + 0.5) * resolution_m + np.asarray(grid_a_origin, dtype=np.float64)
         # int32: half the memory the nearest-cell search's window walks through

@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from cslam.maps import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap
+from cslam.maps import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap, nonzero_cells
 
 
 _L_OCC = float(np.log(OCCUPIED_THRESH / (1 - OCCUPIED_THRESH)))
@@ -37,7 +37,7 @@ def pair_masks(grid_a: OccupancyMap, grid_b: OccupancyMap, given: tuple[Masks, M
 
 def points_of(mask: np.ndarray, grid: OccupancyMap) -> np.ndarray:
     """Cell centres [K, 2] (metres, map frame) of the True cells of `mask`."""
-    iy, ix = np.nonzero(mask)
+    iy, ix = nonzero_cells(mask)
     return grid.centres_of(np.stack([ix, iy], axis=1))
 
 

@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from scipy import fft as sfft
 
-from cslam.maps import OccupancyMap
+from cslam.maps import OccupancyMap, nonzero_cells
 from cslam.merge import render
 from cslam.merge import transform as tf
 
@@ -101,6 +101,28 @@ def _strong_gradients(gx, gy, min_mag):  # pragma: no cover - compiled
     return out_x[:n], out_y[:n], out_m[:n]
 
 
+@numba.njit(cache=True)
+def _orientation_bins(ang, mag, nbins):  # pragma: no cover - compiled
+    """Magnitude-weighted counts of float32 angles in [-pi, pi] folded mod pi
+    into `nbins` bins: numpy's float32 `ang % np.pi`, `* (nbins / np.pi)`,
+    truncation, clip and `np.bincount(weights=)` in one pass, bit for bit (the
+    remainder and the temporaries took 1 ms of a 426-cell map's 3.4 ms)."""
+    pi32 = np.float32(np.pi)
+    scale = np.float32(nbins / np.pi)
+    hist = np.zeros(nbins, np.float64)
+    for i in range(ang.size):
+        a = ang[i]
+        # numpy's remainder: fmod (exact here, |a| <= pi), then + pi for a
+        # negative remainder, and +0 for a zero one (a = -pi, -0 or pi)
+        if a < 0:
+            a = np.float32(a + pi32)
+        elif a >= pi32:
+            a = np.float32(0.0)
+        k = min(int(np.float32(a * scale)), nbins - 1)
+        hist[k] += np.float64(mag[i])
+    return hist
+
+
 def orientation_histogram(occ: np.ndarray, bin_deg: float, sigma_cells: float = 1.0) -> np.ndarray:
     """Magnitude-weighted histogram of wall-gradient orientation mod 180 degrees
     (a larger `sigma_cells` biases rastered walls less towards the grid axes)."""
@@ -108,9 +130,8 @@ def orientation_histogram(occ: np.ndarray, bin_deg: float, sigma_cells: float = 
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
     kept_gx, kept_gy, kept_mag = _strong_gradients(gx, gy, np.float32(1e-3))
-    ang = np.arctan2(kept_gy, kept_gx) % np.pi
     nbins = int(round(180.0 / bin_deg))
-    hist = np.bincount(np.minimum((ang * (nbins / np.pi)).astype(np.int64), nbins - 1), weights=kept_mag, minlength=nbins)
+    hist = _orientation_bins(np.arctan2(kept_gy, kept_gx), kept_mag, nbins)
     # soften binning so a wall at a bin edge does not split its vote
     k = np.exp(-0.5 * (np.arange(-4, 5) / 1.5) ** 2)
     hist = np.convolve(np.concatenate([hist[-4:], hist, hist[:4]]), k / k.sum(), mode="valid")
@@ -178,7 +199,7 @@ def _with_rotation_offsets(yaws: list[float], occ_b: np.ndarray, res_m: float, f
     tolerates. Pairs stay adjacent, as the flipped-canvas shortcut of
     `search_hypotheses` expects.
     """
-    iy, ix = np.nonzero(occ_b)
+    iy, ix = nonzero_cells(occ_b)
     if len(ix) < 2:
         return yaws
     pts = np.stack([ix, iy], axis=1).astype(np.float64)

@@ -16,7 +16,7 @@ import numba
 import numpy as np
 from scipy.special import betainc
 
-from cslam.maps import OccupancyMap
+from cslam.maps import OccupancyMap, nonzero_cells
 from cslam.merge import constraint, render
 
 # Accepted only above all of these: a merge that is wrong is worse than none.
@@ -172,7 +172,7 @@ class Verifier:
         self._code_a = code
         self._grid_a = grid_a
         near_b = cv2.dilate(occ_b.astype(np.uint8), kernel).astype(bool)
-        iy, ix = np.nonzero(occ_b | free_b)
+        iy, ix = nonzero_cells(occ_b | free_b)
         self._pts_b = grid_b.centres_of(np.stack([ix, iy], axis=1))
         cls = np.full(iy.size, 1, np.int8)  # 1 free far from B's walls
         cls[near_b[iy, ix]] = 2  # 2 free next to B's wall

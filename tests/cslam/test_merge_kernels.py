@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy import fft as sfft
 
+from cslam.maps import nonzero_cells
 from cslam.merge import benchmark as bm
 from cslam.merge import render, search
 from cslam.merge import transform as tf
@@ -154,6 +155,28 @@ def test_strong_gradients_are_numpy_s_hypot_and_mask_bit_for_bit():
     got = search._strong_gradients(gx, gy, np.float32(1e-3))
     for a, b in zip(got, (gx[keep], gy[keep], mag[keep])):
         assert a.dtype == np.float32 and np.array_equal(a, b)
+
+
+def test_orientation_bins_are_numpy_s_remainder_and_bincount_bit_for_bit():
+    rng = np.random.default_rng(11)
+    pi32 = np.float32(np.pi)
+    edges = np.array([-pi32, pi32, -0.0, 0.0, np.nextafter(pi32, 0), -np.nextafter(pi32, 0), 1e-30, -1e-30], np.float32)
+    ang = np.concatenate([edges, rng.uniform(-np.pi, np.pi, 200_000).astype(np.float32)])
+    ang = np.clip(ang, -pi32, pi32)
+    mag = rng.random(ang.size).astype(np.float32)
+    for nbins in (180, 360, 720):
+        want = np.bincount(np.minimum(((ang % np.pi) * (nbins / np.pi)).astype(np.int64), nbins - 1), weights=mag, minlength=nbins)
+        got = search._orientation_bins(ang, mag, nbins)
+        assert got.dtype == np.float64 and np.array_equal(got, want)
+
+
+def test_nonzero_cells_equal_numpy_s_nonzero():
+    rng = np.random.default_rng(12)
+    for shape, fill in (((60, 70), 0.03), ((1, 9), 0.5), ((9, 1), 0.5), ((0, 5), 0.5), ((5, 0), 0.5), ((40, 40), 0.0), ((40, 40), 1.0)):
+        mask = rng.random(shape) < fill
+        for m in (mask, mask[:, ::2], mask.T):
+            want, got = np.nonzero(m), nonzero_cells(m)
+            assert len(got) == 2 and all(g.dtype == w.dtype and np.array_equal(g, w) for g, w in zip(got, want))
 
 
 def test_flipped_canvas_spectrum_equals_the_canvas_turned_180_degrees():
