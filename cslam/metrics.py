@@ -24,7 +24,7 @@ within 0.10 m of a true wall (no doubled walls).
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -352,4 +352,48 @@ def transform_error(est: np.ndarray, true: np.ndarray) -> dict[str, float]:
     return {
         "trans_err_m": float(np.hypot(err[0], err[1])),
         "rot_err_deg": float(abs(np.rad2deg(wrap_angle(err[2])))),
+    }
+
+
+# A merge is false when an accepted transform is this far from the truth: the
+# merge benchmark's rule (`cslam.merge.benchmark`, which measures the
+# translation at map B's centroid; here it is at the robot's start, the origin
+# of its map's frame).
+FALSE_MERGE_ROT_DEG = 5.0
+FALSE_MERGE_TRANS_M = 0.25
+
+
+def merge_errors(places: Sequence[tuple[str, float, float, float, bool]],
+                 start_pose_world: Mapping[str, np.ndarray]) -> dict[str, float | int | None]:
+    """One map exchange's merge against the robots' true start poses.
+
+    Args:
+        places: per robot (name, dx, dy, dyaw, accepted), its map's place in the
+            merged frame; the first is the reference robot.
+        start_pose_world: {name: true start pose (x, y, yaw) in the world}.
+
+    Returns:
+        {"n_accepted", "n_false"} over the robots but the reference, with
+        "max_trans_err_m" and "max_rot_err_deg" over the accepted ones (None when
+        none: null in JSON); a robot is false when its error exceeds `FALSE_MERGE_ROT_DEG` or
+        `FALSE_MERGE_TRANS_M`.
+
+    Raises:
+        KeyError: a robot without a start pose.
+    """
+    ref_start = np.asarray(start_pose_world[places[0][0]], dtype=np.float64) if places else np.zeros(3)
+    trans, rot = [], []
+    for name, dx, dy, dyaw, accepted in places[1:]:
+        if not accepted:
+            continue
+        true_rel = compose(inverse(ref_start), np.asarray(start_pose_world[name], dtype=np.float64))
+        e = transform_error(np.array([dx, dy, dyaw]), true_rel)
+        trans.append(e["trans_err_m"])
+        rot.append(e["rot_err_deg"])
+    false = sum(1 for t, r in zip(trans, rot) if t > FALSE_MERGE_TRANS_M or r > FALSE_MERGE_ROT_DEG)
+    return {
+        "n_accepted": len(trans),
+        "n_false": false,
+        "max_trans_err_m": max(trans) if trans else None,
+        "max_rot_err_deg": max(rot) if rot else None,
     }

@@ -91,12 +91,16 @@ class MergeRecord:
 
     Only the latest record keeps the merged map (`result.merged`); once the next
     exchange is recorded it becomes None, while transforms and pair results stay,
-    so a long run keeps one whole map, not one per exchange.
+    so a long run keeps one whole map, not one per exchange. `transforms` keeps
+    each robot's place in that exchange's merged frame, (name, dx, dy, dyaw,
+    accepted), through a checkpoint too (where `result` is not kept), so every
+    exchange can be checked against the truth afterwards.
     """
 
     t: float
     result: object  # cslam.merge.api.MergeResult
     n_accepted: int
+    transforms: tuple[tuple[str, float, float, float, bool], ...] = ()
 
 
 @dataclass
@@ -360,7 +364,9 @@ class CslamPipeline:
             if pair.accepted:
                 self._accepted_pairs[(names[i], names[j])] = np.array(pair.transform, dtype=np.float64)
         n_acc = sum(1 for tr in result.transforms if tr.accepted) - 1  # the reference is trivially "accepted"
-        rec = MergeRecord(t=float(t), result=result, n_accepted=max(n_acc, 0))
+        places = tuple((tr.name, float(tr.dx), float(tr.dy), float(tr.dyaw), bool(tr.accepted))
+                       for tr in result.transforms)
+        rec = MergeRecord(t=float(t), result=result, n_accepted=max(n_acc, 0), transforms=places)
         if self.merges and self.merges[-1].result is not None:
             prev = self.merges[-1]
             self.merges[-1] = replace(prev, result=replace(prev.result, merged=None))
@@ -394,9 +400,9 @@ class CslamPipeline:
 
         Each running robot's filter (its worker's `state`), the maps the merger
         host has received and those in flight on the link, finished robots'
-        results, and the merge history. Earlier merges keep only their time
-        and count of accepted robots (`MergeRecord.result` None): the merged
-        map and transforms a run reports are those of its last merge.
+        results, and the merge history. Earlier merges keep only their time,
+        count of accepted robots and `MergeRecord.transforms` (`result` None):
+        the merged map a run reports is that of its last merge.
         """
         self.drain()
         return {
@@ -405,6 +411,7 @@ class CslamPipeline:
             "finished": dict(self._finished),
             "failed_workers": dict(self.failed_workers),
             "merges": [(m.t, m.n_accepted) for m in self.merges],
+            "merge_transforms": [list(m.transforms) for m in self.merges],
             "next_merge_t": self._next_merge_t,
             "n_exchanges": self.n_exchanges,
             "link": self.link.state(),
@@ -434,7 +441,11 @@ class CslamPipeline:
         self._last = dict(state["last"])
         self._finished = dict(state["finished"])
         self.failed_workers = dict(state["failed_workers"])
-        self.merges = [MergeRecord(t=float(t), result=None, n_accepted=int(n)) for t, n in state["merges"]]
+        places = state.get("merge_transforms") or [()] * len(state["merges"])
+        self.merges = [MergeRecord(t=float(t), result=None, n_accepted=int(n),
+                                   transforms=tuple((str(a), float(x), float(y), float(th), bool(ok))
+                                                    for a, x, y, th, ok in tr))
+                       for (t, n), tr in zip(state["merges"], places, strict=True)]
         self._next_merge_t = float(state["next_merge_t"])
         self.n_exchanges = int(state["n_exchanges"])
         self.link.load_state(state["link"])

@@ -535,6 +535,13 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
         merged["merges_with_accepted_pair"] = sum(1 for m in data.result.merges if m.n_accepted > 0)
         first_acc = next((m.t for m in data.result.merges if m.n_accepted > 0), None)
         merged["first_accepted_merge_t_s"] = first_acc
+        # every exchange against the truth, not only the last: a wrong merge shown
+        # mid-run and corrected later is still a wrong merge
+        exchanges = [{"t_s": m.t, **M.merge_errors(m.transforms, data.start_pose_world)}
+                     for m in data.result.merges if m.transforms]
+        merged["exchanges"] = exchanges
+        merged["false_merge_exchanges"] = sum(1 for e in exchanges if e["n_false"] > 0)
+        merged["first_false_merge_t_s"] = next((e["t_s"] for e in exchanges if e["n_false"] > 0), None)
         per = {}
         for tr in mr.transforms:
             true_rel = M.compose(M.inverse(ref_start), data.start_pose_world[tr.name])

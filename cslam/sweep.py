@@ -63,6 +63,7 @@ import numpy as np
 
 from cslam.errors import InputError
 from cslam.io.atomic import atomic_write
+from cslam.metrics import FALSE_MERGE_ROT_DEG, FALSE_MERGE_TRANS_M
 
 KEY_COLUMNS = ["world", "robots", "particles", "ann", "seed"]
 # Runs in flight keep a checkpoint in OUT/checkpoints/<grid point>/ (`run_one`).
@@ -77,6 +78,8 @@ COLUMNS = KEY_COLUMNS + [
     # against the exact obstacle faces (`metrics.surface_error`): the raster
     # columns above reward ranges that read long
     "map_surf_err_mean_m", "merged_map_surf_err_mean_m",
+    # map exchanges whose merge put a robot > 5 deg or 0.25 m from the truth (`metrics.merge_errors`)
+    "merged_false_exchanges",
 ] + TIMING_COLUMNS
 
 _TOP_KEYS = {"name", "worlds", "robots", "particles", "ann", "trials", "seeds", "run"}
@@ -303,6 +306,7 @@ def synthetic_run(job: dict[str, Any], run_overrides: dict[str, Any]) -> dict[st
         "merged_completeness_mean_m": round(float(rng.uniform(0, 0.1)), 6),
         "map_surf_err_mean_m": round(float(rng.uniform(0.02, 0.2)), 6),
         "merged_map_surf_err_mean_m": round(float(rng.uniform(0.02, 0.2)), 6),
+        "merged_false_exchanges": int(rng.integers(0, 2)),
     })
     row["wall_s"] = round(time.perf_counter() - t0, 3)
     return row
@@ -330,6 +334,7 @@ def _row_from_metrics(m: dict) -> dict[str, Any]:
         "merged_completeness_mean_m": merged.get("map_completeness_mean_m", float("nan")),
         "map_surf_err_mean_m": _mean([r.get("map_surf_err_mean_m", float("nan")) for r in robots]),
         "merged_map_surf_err_mean_m": merged.get("map_surf_err_mean_m", float("nan")),
+        "merged_false_exchanges": merged.get("false_merge_exchanges", 0),
     }
 
 
@@ -603,16 +608,22 @@ def summarize(rows: list[dict], out: Path) -> dict:
             "merged_map_surf_err_std_m": float(ms.std()) if ms.size else float("nan"),
             "loops_closed": loops, "loops_possible": int(sum(int(r["n_robots_evaluated"]) for r in rs)),
             "merge_success": int(sum(1 for r in rs if int(r["merged_accepted"]) > 0)),
+            # rows of an older results.csv have no such column: not counted either way
+            "false_merge_runs": int(sum(1 for r in rs if int(r.get("merged_false_exchanges") or 0) > 0)),
+            "false_merge_checked": int(sum(1 for r in rs if r.get("merged_false_exchanges") not in ("", None))),
         })
     lines = [f"# Sweep summary ({len(ok)} runs ok, {len(rows) - len(ok)} failed)", "",
-             "| world | robots | particles | ann | runs | map err (m) | merged map err (m) | merged surface err (m) | loops closed | merges accepted |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| world | robots | particles | ann | runs | map err (m) | merged map err (m) | merged surface err (m) | loops closed | merges accepted | runs with a false merge |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         lines.append(f"| {t['world']} | {t['robots']} | {t['particles']} | {t['ann']} | {t['runs']} | "
                      f"{t['map_err_mean_m']:.3f} +/- {t['map_err_std_m']:.3f} | "
                      f"{t['merged_map_err_mean_m']:.3f} +/- {t['merged_map_err_std_m']:.3f} | "
                      f"{t['merged_map_surf_err_mean_m']:.3f} +/- {t['merged_map_surf_err_std_m']:.3f} | "
-                     f"{t['loops_closed']}/{t['loops_possible']} | {t['merge_success']}/{t['runs']} |")
+                     f"{t['loops_closed']}/{t['loops_possible']} | {t['merge_success']}/{t['runs']} | "
+                     f"{t['false_merge_runs']}/{t['false_merge_checked']} |")
+    lines += ["", "A false merge: at some map exchange of the run, a robot's accepted transform was more than "
+              f"{FALSE_MERGE_ROT_DEG:g} deg or {FALSE_MERGE_TRANS_M:g} m from the truth."]
     # ANN effect per world/particles: merged-map error reduction, same seeds.
     lines += ["", "ANN effect (merged-map error, same seeds): reduction = 1 - err_ann / err_no_ann;",
               "raster = against the wall raster, surface = against the exact obstacle faces", ""]

@@ -100,6 +100,7 @@ def _one_line_summary(m: dict, out) -> str:
             parts.append(f"{a}: map err {r['map_err_mean_m']:.3f} m, ATE {r.get('ate_rmse_m', float('nan')):.3f} m")
     mg = m.get("merged", {})
     if "map_err_mean_m" in mg:
-        parts.append(f"merged: {mg.get('n_accepted', 0)} accepted, err {mg['map_err_mean_m']:.3f} m")
+        parts.append(f"merged: {mg.get('n_accepted', 0)} accepted, err {mg['map_err_mean_m']:.3f} m, "
+                     f"false at {mg.get('false_merge_exchanges', 0)} of {len(mg.get('exchanges', []))} exchanges")
     parts.append(f"-> {out}")
     return "; ".join(parts)

@@ -39,11 +39,12 @@ from cslam.errors import InputError
 from cslam.maps import OccupancyMap
 from cslam.merge import transform as tf
 from cslam.merge.verify import Verifier
+from cslam.metrics import FALSE_MERGE_ROT_DEG, FALSE_MERGE_TRANS_M
 
 SUCCESS_ROT_RAD = np.deg2rad(1.0)
 SUCCESS_TRANS_M = 0.05
-FALSE_ROT_RAD = np.deg2rad(5.0)
-FALSE_TRANS_M = 0.25
+FALSE_ROT_RAD = np.deg2rad(FALSE_MERGE_ROT_DEG)  # `cslam run` counts false merges by the same rule
+FALSE_TRANS_M = FALSE_MERGE_TRANS_M
 OVERLAP_BINS = ((0.0, 0.0), (0.1, 0.3), (0.3, 0.5), (0.5, 0.8))
 L_HIT, L_MISS, L_MAX = 0.9, -0.4, 6.0
 

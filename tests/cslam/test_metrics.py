@@ -86,6 +86,26 @@ def test_transform_error():
     assert e["rot_err_deg"] == pytest.approx(2.0, abs=1e-9)
 
 
+def test_merge_errors_counts_accepted_robots_off_the_truth():
+    # robot_1 starts 2 m east of robot_0, turned 90 deg; robot_2 1 m north
+    starts = {"robot_0": np.array([1.0, 1.0, 0.0]), "robot_1": np.array([3.0, 1.0, np.pi / 2]),
+              "robot_2": np.array([1.0, 2.0, 0.0]), "robot_3": np.array([5.0, 5.0, 0.0])}
+    places = [("robot_0", 0.0, 0.0, 0.0, True),
+              ("robot_1", 2.02, 0.0, np.pi / 2 + np.deg2rad(0.5), True),  # 2 cm, 0.5 deg off: a true merge
+              ("robot_2", 0.0, 1.0, np.pi, True),  # the half-turn alias: false
+              ("robot_3", 9.0, 9.0, 0.0, False)]  # not accepted: not counted
+    e = metrics.merge_errors(places, starts)
+    assert e["n_accepted"] == 2 and e["n_false"] == 1
+    assert e["max_rot_err_deg"] == pytest.approx(180.0)
+    assert metrics.merge_errors(places[:2], starts)["n_false"] == 0
+    assert metrics.merge_errors(places[:2], starts)["max_trans_err_m"] == pytest.approx(0.02, abs=1e-9)
+    # the rule's bounds: 0.24 m is a true merge, 0.26 m a false one
+    for dx, false in ((2.24, 0), (2.26, 1)):
+        assert metrics.merge_errors([places[0], ("robot_1", dx, 0.0, np.pi / 2, True)], starts)["n_false"] == false
+    none = metrics.merge_errors([places[0], places[3]], starts)
+    assert none["n_accepted"] == 0 and none["n_false"] == 0 and none["max_trans_err_m"] is None
+
+
 def _wall_face_at(x_face: float):
     """Signed distance to the face of a solid wall filling x >= x_face (negative inside)."""
     return lambda xy: x_face - np.asarray(xy)[:, 0]

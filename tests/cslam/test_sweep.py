@@ -339,8 +339,13 @@ def test_summary_tables_match_the_rows(tmp_path: Path) -> None:
         assert g["loops_closed"] == sum(int(r["loops_closed"]) for r in sel)
         assert g["loops_possible"] == 6
         assert abs(g["merged_map_err_mean_m"] - np.mean([float(r["merged_map_err_mean_m"]) for r in sel])) < 1e-12
+        assert g["false_merge_runs"] == sum(1 for r in sel if int(r["merged_false_exchanges"]) > 0)
+        assert g["false_merge_checked"] == 3
+    assert sum(g["false_merge_runs"] for g in summary["groups"]) > 0  # the synthetic rows have some
     text = (tmp_path / "summary.md").read_text()
     assert "# Sweep summary (12 runs ok, 0 failed)" in text
+    g = by[(10, "default")]
+    assert f"| {g['merge_success']}/3 | {g['false_merge_runs']}/3 |" in text
     reduction = 100 * (1 - by[(10, "default")]["merged_map_err_mean_m"] / by[(10, "none")]["merged_map_err_mean_m"])
     surf = 100 * (1 - by[(10, "default")]["merged_map_surf_err_mean_m"] / by[(10, "none")]["merged_map_surf_err_mean_m"])
     assert f"- lab, 2 robots, 10 particles: raster {reduction:.0f} %, surface {surf:.0f} %" in text

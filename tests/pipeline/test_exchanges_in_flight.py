@@ -49,6 +49,9 @@ class LaggingWorker:
         assert not self.owed, "a synchronous call while a snapshot is owed"
         return {"n_read": self.n_read}
 
+    def load_state(self, state: dict) -> None:
+        self.n_read = int(state["n_read"])
+
     def close(self) -> None:
         pass
 
@@ -157,3 +160,33 @@ def test_worker_processes_give_the_same_run_with_exchanges_in_flight(monkeypatch
         assert np.array_equal(ra.map.log_odds, rb.map.log_odds)
     ta, tb = a.result.merges[-1].result.transforms, b.result.merges[-1].result.transforms
     assert [(t.dx, t.dy, t.dyaw, t.accepted) for t in ta] == [(t.dx, t.dy, t.dyaw, t.accepted) for t in tb]
+
+
+def test_each_exchange_keeps_its_transforms_through_a_checkpoint(monkeypatch):
+    # every exchange's merge is checked against the truth afterwards (`metrics.merge_errors`),
+    # so a resumed run must still know where each merge put each robot
+    from cslam.io.pack import pack, unpack
+    from cslam.merge.api import MapTransform
+
+    def merge_maps(maps, names, **_kw):
+        t = float(maps[0][1])  # the fake maps carry their reading count: one per sim second
+        return MergeResult(merged=None, transforms=[MapTransform(names[0], 0.0, 0.0, 0.0, 1.0, 1.0, True),
+                                                    MapTransform(names[1], t, -t, 0.5, 0.9, 0.99, t > 5)])
+
+    monkeypatch.setattr(merge_api, "merge_maps", merge_maps)
+    p = _pipeline(in_flight=0)
+    _drive(p, 10)
+    expected = [(("robot_0", 0.0, 0.0, 0.0, True), ("robot_1", t, -t, 0.5, t > 5)) for t in (5.0, 10.0)]
+    assert [m.transforms for m in p.merges] == expected
+    assert [m.n_accepted for m in p.merges] == [0, 1]
+    arrays: dict = {}
+    state = unpack(pack(p.state(), arrays), arrays)
+    p2 = _pipeline(in_flight=0)
+    p2.load_state(state)
+    assert [(m.t, m.n_accepted, m.transforms) for m in p2.merges] == [(5.0, 0, expected[0]), (10.0, 1, expected[1])]
+    assert all(m.result is None for m in p2.merges)
+    # a state written before transforms were kept loads with none
+    del state["merge_transforms"]
+    p3 = _pipeline(in_flight=0)
+    p3.load_state(state)
+    assert [m.transforms for m in p3.merges] == [(), ()]

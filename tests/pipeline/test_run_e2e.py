@@ -57,6 +57,10 @@ def test_run_metrics_meet_bounds(lab_run):
     assert tr["accepted"]
     # The merger never saw the start poses; its transform matches the true one.
     assert tr["trans_err_m"] < 0.15 and tr["rot_err_deg"] < 2.0, tr
+    # every exchange is checked against the truth; the last one is the final merge above
+    assert len(mg["exchanges"]) == mg["n_merges"] >= 2
+    assert mg["exchanges"][-1]["max_trans_err_m"] == pytest.approx(tr["trans_err_m"])
+    assert mg["false_merge_exchanges"] == 0 and mg["first_false_merge_t_s"] is None, mg["exchanges"]
     assert mg["map_err_mean_m"] < 0.10
     assert mg["map_surf_err_mean_m"] < 0.10
     transforms = json.loads((lab_run / "transforms.json").read_text())
