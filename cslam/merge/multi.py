@@ -3,8 +3,16 @@
 Accepted pairwise edges form a graph; Kruskal's algorithm on descending
 confidence gives the maximum-confidence spanning forest. Every accepted edge
 left out closes a cycle; if going round it misses by more than the tolerances,
-one edge on it is wrong, so the weakest edge of that cycle is dropped and the
-forest rebuilt. Maps outside the reference's tree are left unmerged.
+one edge on it is wrong. A small miss is an edge refined a little off: the
+weakest edge of that cycle is dropped and the forest rebuilt. A gross miss
+(`ALIAS_ROT_RAD`, `ALIAS_TRANS_M`) means one edge laid a map onto a look-alike
+place, and the maps cannot say which: confidence does not (the `loop` ring's
+half-turn alias scores as high as true edges and overlaps more), and neither
+does a majority (in a world with a half-turn symmetry two alias edges of
+robots that started opposite each other close a cycle with true ones, since
+two half turns cancel). So every edge of that cycle is dropped; the maps meet
+again at the next exchange, grown. Maps outside the reference's tree are left
+unmerged.
 """
 
 from __future__ import annotations
@@ -18,6 +26,10 @@ from cslam.merge import transform as tf
 
 CYCLE_ROT_RAD = np.deg2rad(2.0)
 CYCLE_TRANS_M = 0.2
+# a cycle missing by more than this holds a look-alike edge (a refined true edge
+# is within about 1 deg / 0.1 m, BENCHMARKS.md)
+ALIAS_ROT_RAD = np.deg2rad(5.0)
+ALIAS_TRANS_M = 0.5
 
 
 class _Edge(Protocol):
@@ -101,9 +113,13 @@ def spanning_alignment(
             if rot_err > CYCLE_ROT_RAD or trans_err > CYCLE_TRANS_M:
                 cycle = set(path[i]) ^ set(path[j])
                 cycle.add(e)
-                bad = min(cycle, key=lambda c: conf[c])
+                if rot_err > ALIAS_ROT_RAD or trans_err > ALIAS_TRANS_M:
+                    bad = sorted(cycle, key=lambda c: conf[c])
+                else:
+                    bad = [min(cycle, key=lambda c: conf[c])]
                 break
         if bad is None:
             return to_ref, via, dropped
-        accepted.remove(bad)
-        dropped.append(bad)
+        for c in bad:
+            accepted.remove(c)
+            dropped.append(c)

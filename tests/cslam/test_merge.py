@@ -190,15 +190,55 @@ def test_map_that_overlaps_nobody_stays_unmerged(world):
     assert out.merged.shape == a.shape  # nothing of C was fused
 
 
-def test_cycle_check_drops_the_weakest_inconsistent_edge():
-    class E:
-        def __init__(self, t, conf):
-            self.transform, self.confidence, self.accepted = np.array(t, float), conf, True
+class _Edge:
+    def __init__(self, t, conf):
+        self.transform, self.confidence, self.accepted = np.array(t, float), conf, True
 
-    pairs = {(0, 1): E([1, 0, 0], 0.9), (1, 2): E([1, 0, 0], 0.8), (0, 2): E([2.5, 0, 0], 0.5)}
+
+def test_cycle_check_drops_the_weakest_edge_of_a_cycle_a_little_off():
+    # 0.4 m round the cycle: an edge refined a little off, not a look-alike
+    pairs = {(0, 1): _Edge([1, 0, 0], 0.9), (1, 2): _Edge([1, 0, 0], 0.8), (0, 2): _Edge([2.4, 0, 0], 0.5)}
     to_ref, _, dropped = spanning_alignment(3, pairs, 0, [np.zeros(2)] * 3)
     assert dropped == [(0, 2)]
     assert np.allclose(to_ref[2], [2.0, 0.0, 0.0])
+
+
+def _half_turn_alias(starts: dict, i: int, j: int, centre=(6.0, 4.0)) -> np.ndarray:
+    """Robot j's map laid where the world's half turn about `centre` puts it, in i's frame."""
+    from cslam.metrics import compose, inverse
+
+    cx, cy = centre
+    sx, sy, sth = starts[j]
+    mirrored = np.array([2 * cx - sx, 2 * cy - sy, sth + np.pi])  # S applied to j's start pose
+    return compose(inverse(starts[i]), mirrored)
+
+
+def test_cycle_check_drops_every_edge_of_a_cycle_with_a_look_alike():
+    # The `loop` ring's case (cslam run, 4 robots, seed 0, 80 s): robots 0 and 2, and 1 and 3,
+    # started opposite each other, and their maps were merged at the world's half turn. The
+    # alias edges are the strongest, and with 0-3 and 1-2 they even close a consistent
+    # cycle (two half turns cancel): neither confidence nor a majority tells them apart.
+    from cslam.metrics import compose, inverse
+
+    starts = {0: np.array([3.0, 0.7, 0.0]), 1: np.array([11.3, 3.0, np.pi / 2]),
+              2: np.array([9.0, 7.3, np.pi]), 3: np.array([0.7, 5.0, -np.pi / 2])}
+
+    def true(i, j):
+        return compose(inverse(starts[i]), starts[j])
+
+    pairs = {(0, 2): _Edge(_half_turn_alias(starts, 0, 2), 0.97), (1, 3): _Edge(_half_turn_alias(starts, 1, 3), 0.96),
+             (0, 3): _Edge(true(0, 3), 0.95), (1, 2): _Edge(true(1, 2), 0.94), (2, 3): _Edge(true(2, 3), 0.93)}
+    assert not np.allclose(pairs[(0, 2)].transform, true(0, 2))
+    to_ref, _, dropped = spanning_alignment(4, pairs, 0, [np.zeros(2)] * 4)
+    # nothing is merged into robot 0's frame at this exchange, rather than robot 2 turned round
+    assert to_ref[1:] == [None, None, None]
+    assert (0, 2) in dropped and (0, 3) in dropped and (2, 3) in dropped
+    # the same edges without the aliases: every robot merged, at the truth
+    honest = {e: p for e, p in pairs.items() if e not in ((0, 2), (1, 3))}
+    to_ref, _, dropped = spanning_alignment(4, honest, 0, [np.zeros(2)] * 4)
+    assert dropped == []
+    for k in (1, 2, 3):
+        assert np.allclose(to_ref[k], true(0, k))
 
 
 def test_mexplore_baseline_runs_through_the_same_api(world):
