@@ -6,9 +6,8 @@ left out closes a cycle; if going round it misses by more than the tolerances,
 one edge on it is wrong. A small miss is an edge refined a little off: the
 weakest edge of that cycle is dropped and the forest rebuilt. A gross miss
 (`ALIAS_ROT_RAD`, `ALIAS_TRANS_M`) means one edge laid a map onto a look-alike
-place, and the maps cannot say which: confidence does not (the `loop` ring's
-half-turn alias scores as high as true edges and overlaps more), and neither
-does a majority (in a world with a half-turn symmetry two alias edges of
+place, and the maps cannot say which: the `loop` ring's half-turn alias
+passes every pairwise check, and a majority does not tell either (in a world with a half-turn symmetry two alias edges of
 robots that started opposite each other close a cycle with true ones, since
 two half turns cancel). So every edge of that cycle is dropped; the maps meet
 again at the next exchange, grown. Maps outside the reference's tree are left
