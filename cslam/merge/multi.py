@@ -7,11 +7,11 @@ one edge on it is wrong. A small miss is an edge refined a little off: the
 weakest edge of that cycle is dropped and the forest rebuilt. A gross miss
 (`ALIAS_ROT_RAD`, `ALIAS_TRANS_M`) means one edge laid a map onto a look-alike
 place, and the maps cannot say which: the `loop` ring's half-turn alias
-passes every pairwise check, and a majority does not tell either (in a world with a half-turn symmetry two alias edges of
-robots that started opposite each other close a cycle with true ones, since
-two half turns cancel). So every edge of that cycle is dropped; the maps meet
-again at the next exchange, grown. Maps outside the reference's tree are left
-unmerged.
+passes every pairwise check, and a majority does not tell either (in a world
+with a half-turn symmetry, two alias edges of robots that started opposite
+each other close a cycle with true ones, since two half turns cancel). So
+every edge of that cycle is dropped; the maps meet again at the next
+exchange, grown. Maps outside the reference's tree are left unmerged.
 """
 
 from __future__ import annotations
@@ -25,8 +25,9 @@ from cslam.merge import transform as tf
 
 CYCLE_ROT_RAD = np.deg2rad(2.0)
 CYCLE_TRANS_M = 0.2
-# a cycle missing by more than this holds a look-alike edge (a refined true edge
-# is within about 1 deg / 0.1 m, BENCHMARKS.md)
+# a cycle missing by more than this holds a look-alike edge: accepted true edges
+# of simulated runs are within about 1 deg and 0.15 m of the truth (EXPERIMENTS.md,
+# "Merges at every map exchange"), so a cycle of three stays well inside it
 ALIAS_ROT_RAD = np.deg2rad(5.0)
 ALIAS_TRANS_M = 0.5
 
