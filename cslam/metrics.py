@@ -363,6 +363,15 @@ FALSE_MERGE_ROT_DEG = 5.0
 FALSE_MERGE_TRANS_M = 0.25
 
 
+def placement_error(place: Sequence[float], name: str, reference: str,
+                    start_pose_world: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """`transform_error` of robot `name`'s map placed at `place` (dx, dy, dyaw) in
+    robot `reference`'s map frame, against their true start poses."""
+    true_rel = compose(inverse(np.asarray(start_pose_world[reference], dtype=np.float64)),
+                       np.asarray(start_pose_world[name], dtype=np.float64))
+    return transform_error(np.asarray(place, dtype=np.float64), true_rel)
+
+
 def merge_errors(places: Sequence[tuple[str, float, float, float, bool]],
                  start_pose_world: Mapping[str, np.ndarray]) -> dict[str, float | int | None]:
     """One map exchange's merge against the robots' true start poses.
@@ -381,13 +390,11 @@ def merge_errors(places: Sequence[tuple[str, float, float, float, bool]],
     Raises:
         KeyError: a robot without a start pose.
     """
-    ref_start = np.asarray(start_pose_world[places[0][0]], dtype=np.float64) if places else np.zeros(3)
     trans, rot = [], []
     for name, dx, dy, dyaw, accepted in places[1:]:
         if not accepted:
             continue
-        true_rel = compose(inverse(ref_start), np.asarray(start_pose_world[name], dtype=np.float64))
-        e = transform_error(np.array([dx, dy, dyaw]), true_rel)
+        e = placement_error((dx, dy, dyaw), name, places[0][0], start_pose_world)
         trans.append(e["trans_err_m"])
         rot.append(e["rot_err_deg"])
     false = sum(1 for t, r in zip(trans, rot) if t > FALSE_MERGE_TRANS_M or r > FALSE_MERGE_ROT_DEG)

@@ -544,12 +544,11 @@ def evaluate(data: RunData, *, resolution_m: float = 0.05) -> dict:
         merged["first_false_merge_t_s"] = next((e["t_s"] for e in exchanges if e["n_false"] > 0), None)
         per = {}
         for tr in mr.transforms:
-            true_rel = M.compose(M.inverse(ref_start), data.start_pose_world[tr.name])
             e = {"accepted": bool(tr.accepted), "confidence": float(tr.confidence),
                  "acceptance_index": float(tr.acceptance_index),
                  "dx_m": float(tr.dx), "dy_m": float(tr.dy), "dyaw_rad": float(tr.dyaw)}
             if tr.accepted and tr.name != ref:
-                te = M.transform_error(np.array([tr.dx, tr.dy, tr.dyaw]), true_rel)
+                te = M.placement_error((tr.dx, tr.dy, tr.dyaw), tr.name, ref, data.start_pose_world)
                 e["trans_err_m"] = te["trans_err_m"]
                 e["rot_err_deg"] = te["rot_err_deg"]
             per[tr.name] = e
