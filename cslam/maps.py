@@ -86,12 +86,16 @@ class OccupancyMap:
         """World (x, y) of the centres of cells `ixy` [..., 2] given as (ix, iy)."""
         return (np.asarray(ixy, dtype=np.float64) + 0.5) * self.resolution_m + np.asarray(self.origin_xy)
 
+    def mask_centres(self, mask: np.ndarray) -> np.ndarray:
+        """World (x, y) of the centres of the True cells of `mask` (this map's
+        shape), [K, 2], in `np.nonzero` order."""
+        iy, ix = nonzero_cells(mask)
+        return self.centres_of(np.stack([ix, iy], axis=1))
+
     def known_centroid(self) -> np.ndarray:
         """World (x, y) of the mean of the known cells' centres (where merge errors are measured); NaN if none."""
-        iy, ix = nonzero_cells(self.known())
-        return self.centres_of(np.stack([ix, iy], axis=1)).mean(axis=0)
+        return self.mask_centres(self.known()).mean(axis=0)
 
     def occupied_points(self, thresh: float = OCCUPIED_THRESH) -> np.ndarray:
         """World (x, y) of the centres of all occupied cells, shape [K, 2]."""
-        iy, ix = nonzero_cells(self.occupied(thresh))
-        return self.centres_of(np.stack([ix, iy], axis=1))
+        return self.mask_centres(self.occupied(thresh))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from cslam.maps import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap, nonzero_cells
+from cslam.maps import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap
 
 
 _L_OCC = float(np.log(OCCUPIED_THRESH / (1 - OCCUPIED_THRESH)))
@@ -37,8 +37,7 @@ def pair_masks(grid_a: OccupancyMap, grid_b: OccupancyMap, given: tuple[Masks, M
 
 def points_of(mask: np.ndarray, grid: OccupancyMap) -> np.ndarray:
     """Cell centres [K, 2] (metres, map frame) of the True cells of `mask`."""
-    iy, ix = nonzero_cells(mask)
-    return grid.centres_of(np.stack([ix, iy], axis=1))
+    return grid.mask_centres(mask)
 
 
 def feature_image(grid: OccupancyMap, sigma_cells: float = 1.0, *, occ: np.ndarray | None = None) -> np.ndarray:
