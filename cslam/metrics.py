@@ -372,6 +372,12 @@ def placement_error(place: Sequence[float], name: str, reference: str,
     return transform_error(np.asarray(place, dtype=np.float64), true_rel)
 
 
+def is_false_placement(err: Mapping[str, float]) -> bool:
+    """Whether a `placement_error` makes an accepted merge false (more than
+    `FALSE_MERGE_ROT_DEG` or `FALSE_MERGE_TRANS_M` off)."""
+    return bool(err["trans_err_m"] > FALSE_MERGE_TRANS_M or err["rot_err_deg"] > FALSE_MERGE_ROT_DEG)
+
+
 def merge_errors(places: Sequence[tuple[str, float, float, float, bool]],
                  start_pose_world: Mapping[str, np.ndarray]) -> dict[str, float | int | None]:
     """One map exchange's merge against the robots' true start poses.
@@ -390,17 +396,11 @@ def merge_errors(places: Sequence[tuple[str, float, float, float, bool]],
     Raises:
         KeyError: a robot without a start pose.
     """
-    trans, rot = [], []
-    for name, dx, dy, dyaw, accepted in places[1:]:
-        if not accepted:
-            continue
-        e = placement_error((dx, dy, dyaw), name, places[0][0], start_pose_world)
-        trans.append(e["trans_err_m"])
-        rot.append(e["rot_err_deg"])
-    false = sum(1 for t, r in zip(trans, rot) if t > FALSE_MERGE_TRANS_M or r > FALSE_MERGE_ROT_DEG)
+    errs = [placement_error((dx, dy, dyaw), name, places[0][0], start_pose_world)
+            for name, dx, dy, dyaw, accepted in places[1:] if accepted]
     return {
-        "n_accepted": len(trans),
-        "n_false": false,
-        "max_trans_err_m": max(trans) if trans else None,
-        "max_rot_err_deg": max(rot) if rot else None,
+        "n_accepted": len(errs),
+        "n_false": sum(1 for e in errs if is_false_placement(e)),
+        "max_trans_err_m": max(e["trans_err_m"] for e in errs) if errs else None,
+        "max_rot_err_deg": max(e["rot_err_deg"] for e in errs) if errs else None,
     }

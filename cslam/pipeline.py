@@ -123,6 +123,44 @@ def worker_threads(n_workers: int, cpus: int | None = None) -> int:
     return max(1, min(int(numba.config.NUMBA_NUM_THREADS), cpus // max(1, int(n_workers))))
 
 
+def merge_exchange(maps: list, names: list[str], accepted_pairs: dict[tuple[str, str], np.ndarray],
+                   method: str, seed: int, index: int):
+    """Merge one map exchange as a run does (no start poses given).
+
+    A robot's map keeps its frame (its start pose) for the whole run, so an
+    alignment accepted at one exchange is tried again at the later ones,
+    beside the search's own hypotheses and judged like them: the search
+    starts afresh on every pair and can miss, on grown maps, what it found
+    before (loop, lds01_worst, seed 0: accepted at 7 of 16 exchanges, the
+    last one refused, with the truth's acceptance index 0.9997 on the final
+    maps and none of its 12 hypotheses near it).
+
+    Args:
+        maps, names: the robots' maps at this exchange and their names, in the
+            run's agent order (the first is the reference).
+        accepted_pairs: {(name_i, name_j): transform of j into i's frame} accepted
+            at earlier exchanges; this exchange's accepted pairs are written into it.
+        method: the merge method (`merge.api.METHODS`).
+        seed, index: the run's seed and the exchange's index among the merges so
+            far, which seed the merger's generator.
+
+    Returns:
+        The `merge.api.MergeResult`.
+    """
+    from cslam.merge.api import merge_maps
+
+    priors = {
+        (i, j): accepted_pairs[(a, b)]
+        for i, a in enumerate(names) for j, b in enumerate(names)
+        if i < j and (a, b) in accepted_pairs
+    }
+    result = merge_maps(maps, names, method=method, rng=np.random.default_rng(seed + 7 + index), prior_pairs=priors)
+    for (i, j), pair in result.pairs.items():
+        if pair.accepted:
+            accepted_pairs[(names[i], names[j])] = np.array(pair.transform, dtype=np.float64)
+    return result
+
+
 def get_worker(name: str, spec: ScanSpec, slam_config, seed: int, kind: str, threads: int | None = None):
     """Factory for a robot's SLAM worker (`threads`: numba threads of a worker process; None: numba's default)."""
     if kind == "process":
@@ -335,34 +373,13 @@ class CslamPipeline:
 
     def _merge_received(self, t: float, positions: dict) -> MergeRecord | None:
         """Send the robots' latest maps (`_last`) to the merger host and merge what it
-        has received (no start poses given).
-
-        A robot's map keeps its frame (its start pose) for the whole run, so an
-        alignment accepted at one exchange is tried again at the later ones,
-        beside the search's own hypotheses and judged like them: the search
-        starts afresh on every pair and can miss, on grown maps, what it found
-        before (loop, lds01_worst, seed 0: accepted at 7 of 16 exchanges, the
-        last one refused, with the truth's acceptance index 0.9997 on the final
-        maps and none of its 12 hypotheses near it).
-        """
-        from cslam.merge.api import merge_maps
-
+        has received (`merge_exchange`: earlier alignments as priors, no start poses)."""
         snaps = self._exchange(t, positions)
         names = [a for a in self.agents if a in snaps and snaps[a].n_processed > 0]
         if len(names) < 2:
             return None
-        priors = {
-            (i, j): self._accepted_pairs[(a, b)]
-            for i, a in enumerate(names) for j, b in enumerate(names)
-            if i < j and (a, b) in self._accepted_pairs
-        }
-        result = merge_maps(
-            [snaps[a].map for a in names], names, method=self.config.merge_method,
-            rng=np.random.default_rng(self._seed + 7 + len(self.merges)), prior_pairs=priors,
-        )
-        for (i, j), pair in result.pairs.items():
-            if pair.accepted:
-                self._accepted_pairs[(names[i], names[j])] = np.array(pair.transform, dtype=np.float64)
+        result = merge_exchange([snaps[a].map for a in names], names, self._accepted_pairs,
+                                self.config.merge_method, self._seed, len(self.merges))
         n_acc = sum(1 for tr in result.transforms if tr.accepted) - 1  # the reference is trivially "accepted"
         places = tuple((tr.name, float(tr.dx), float(tr.dy), float(tr.dyaw), bool(tr.accepted))
                        for tr in result.transforms)

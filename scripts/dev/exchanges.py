@@ -13,9 +13,9 @@ the earlier exchanges' alignments as priors:
     python scripts/dev/exchanges.py replay /tmp/ex/loop30
 
 Merging does not feed back into a robot's SLAM, so the recorded maps are those
-any merge rule would have seen. `replay` follows `Pipeline._merge_received`
-(an alignment accepted at one exchange is a prior at the next ones) through
-`merge_maps`, so it also replays `--robots` 3 or 4.
+any merge rule would have seen. `replay` merges through the pipeline's own
+`merge_exchange` (an alignment accepted at one exchange is a prior at the next
+ones, the same seeds), so it also replays `--robots` 3 or 4.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from cslam.maps import OccupancyMap
-from cslam.metrics import FALSE_MERGE_ROT_DEG, FALSE_MERGE_TRANS_M, placement_error
+from cslam.metrics import is_false_placement, placement_error
 
 
 def _seeds(text: str) -> list[int]:
@@ -49,11 +49,12 @@ def _record_one(args: tuple) -> str:
 
     def hook(rec, pipeline) -> None:
         maps = pipeline.latest_maps()
+        names = [tr[0] for tr in rec.transforms]  # the robots this exchange merged, in its order
         arrays = {}
-        for name, grid in maps.items():
-            arrays[f"{name}__log_odds"] = grid.log_odds
-            arrays[f"{name}__meta"] = np.array([grid.resolution_m, *grid.origin_xy])
-        np.savez_compressed(folder / f"ex{n[0]:02d}.npz", t_s=np.array(rec.t), **arrays)
+        for name in names:
+            arrays[f"{name}__log_odds"] = maps[name].log_odds
+            arrays[f"{name}__meta"] = np.array([maps[name].resolution_m, *maps[name].origin_xy])
+        np.savez_compressed(folder / f"ex{n[0]:02d}.npz", t_s=np.array(rec.t), names=np.array(names), **arrays)
         n[0] += 1
 
     cfg = RunConfig(world=world, robots=robots, particles=particles, ann=ann, seed=seed,
@@ -72,9 +73,9 @@ def record(a) -> None:
 
 
 def load_exchange(path: Path) -> tuple[float, dict[str, OccupancyMap]]:
-    """(t_s, {robot: map}) of one recorded exchange, robots in the pipeline's order."""
+    """(t_s, {robot: map}) of one recorded exchange, robots in the order it merged them."""
     z = np.load(path)
-    names = sorted(k[: -len("__meta")] for k in z.files if k.endswith("__meta"))
+    names = [str(a) for a in z["names"]]
     maps = {}
     for name in names:
         meta = z[f"{name}__meta"]
@@ -88,27 +89,21 @@ def replay_run(folder: Path, use_priors: bool = True) -> list[dict]:
     Returns one row per exchange and robot but the reference: t_s, name,
     accepted, false (accepted and off the truth by the metrics' rule), the
     errors, and the pair results (index, reason) behind it."""
-    from cslam.merge.api import merge_maps
+    from cslam.pipeline import merge_exchange
 
     starts = {k: np.array(v) for k, v in json.loads((folder / "starts.json").read_text()).items()}
+    seed = int(folder.name.removeprefix("seed"))
     accepted_pairs: dict[tuple[str, str], np.ndarray] = {}
     rows = []
     for k, path in enumerate(sorted(folder.glob("ex*.npz"))):
         t, maps = load_exchange(path)
-        names = list(maps)
-        priors = {(i, j): accepted_pairs[(a, b)] for i, a in enumerate(names) for j, b in enumerate(names)
-                  if i < j and (a, b) in accepted_pairs} if use_priors else {}
-        # the seed the pipeline uses: its own seed + 7 + the exchange's index
-        seed = int(folder.name.removeprefix("seed"))
-        res = merge_maps([maps[a] for a in names], names, rng=np.random.default_rng(seed + 7 + k),
-                         prior_pairs=priors)
-        for (i, j), pair in res.pairs.items():
-            if pair.accepted:
-                accepted_pairs[(names[i], names[j])] = np.array(pair.transform, dtype=np.float64)
+        if not use_priors:
+            accepted_pairs.clear()
+        res = merge_exchange(list(maps.values()), list(maps), accepted_pairs, "ours", seed, k)
         ref = res.transforms[0].name
         for tr in res.transforms[1:]:
             e = placement_error((tr.dx, tr.dy, tr.dyaw), tr.name, ref, starts)
-            false = tr.accepted and (e["trans_err_m"] > FALSE_MERGE_TRANS_M or e["rot_err_deg"] > FALSE_MERGE_ROT_DEG)
+            false = tr.accepted and is_false_placement(e)
             rows.append(dict(t_s=t, name=tr.name, accepted=tr.accepted, false=bool(false),
                              trans_err_m=e["trans_err_m"], rot_err_deg=e["rot_err_deg"],
                              pairs={f"{i}-{j}": (round(p.acceptance_index, 4), p.reason)
