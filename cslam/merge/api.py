@@ -13,8 +13,10 @@ A contender that disagrees with A at a clearly higher rate than the winner
 (`verify.clearly_more_disagreement`) is told apart by the maps and does not
 count; one against which the winner disagrees clearly more is promoted to
 winner and judged in turn (once). Last, an alignment under which an obstacle of
-one map stands in the other's free space, away from its walls, is refused
-(`contradiction`): that is a look-alike place, which the counts above cannot see.
+one map stands in the other's free space, away from its walls, or under which
+several wall features (pilasters, posts) of one map stand in the other's free
+space, is refused (`contradiction`): that is a look-alike place, which the
+counts above cannot see.
 Method "mexplore": m-explore's estimator and its own confidence rule.
 Either way a rejected pair reports "no reliable overlap yet" and fuses nothing.
 """
@@ -235,6 +237,13 @@ def merge_pair(
             continue  # far behind the leader: refining it would change nothing
         t_ref, _ = ctx.refiner.refine(t)
         refined.append((verifier.check(t_ref), t_ref))
+    # a prior (an earlier exchange's alignment) is refined wherever it ranks: a
+    # few cm off on the grown maps, its coarse check can rank it below an alias
+    for t in priors:
+        t_ref, _ = ctx.refiner.refine(t)
+        v = verifier.check(t_ref)
+        if not v.contact_only:
+            refined.append((v, t_ref))
     refined.sort(key=lambda vt: (not vt[0].contact_only, vt[0].rank), reverse=True)
     best_v, best_t = _polish(ctx, *refined[0])
     result = _judge(ctx, best_v, best_t, refined[1:] + scored[_REFINE_TOP:], may_promote=True)
@@ -354,11 +363,17 @@ def _judge(
         )
     # last, as it looks at the one transform about to be accepted: a look-alike
     # place passes every count above and fails here (`contradiction`)
-    size_m = ctx.contradiction.measure(best_t).refused_size_m()
+    seen = ctx.contradiction.measure(best_t)
+    size_m = seen.refused_size_m()
     if size_m is not None:
         return reject(
             f"{NO_OVERLAP}: an obstacle with {size_m:.2f} m of surface in one map stands in "
             f"the other's free space (a look-alike place, or the place changed)"
+        )
+    if seen.refuses_features(best_v.overlap_cells * ctx.res_m ** 2):
+        return reject(
+            f"{NO_OVERLAP}: {seen.features} wall features (pilasters, posts) of one map stand in "
+            f"the other's free space, over {best_v.overlap_cells * ctx.res_m ** 2:.0f} m2 of overlap (a look-alike place)"
         )
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
 

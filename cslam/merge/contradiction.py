@@ -35,6 +35,27 @@ and the truth of every overlapping pair at seed 0, 36 robot pairs of `cslam
 run`) and 0.6 m on the fr079 halves (people standing, or the building changed
 between the halves), so `MAX_SOLID_M` is 1.0 m; 12 of the 22 twin-set aliases
 the joined limit lets through (seeds 0-4) are solid at 1.0 m or more.
+
+A third measure looks nearer the walls, where the two above do not: wall
+features (a pilaster, a post against the wall, a doorframe) that one map holds
+and the other saw through. Its free cells are counted from one cell off its
+walls (the acceptance index's tolerance), and a feature is a solid cluster of
+`FEATURE_MIN_M` to `FEATURE_MAX_M` of surface; a merge with `MAX_FEATURES` or
+more of them, and one or more per `FEATURE_AREA_M2` of overlap, is refused. A
+corridor ring that is nearly the same after a half turn (`loop`: its pilasters
+repeat 0.2-0.3 m apart, or on the other wall) is such an alias: its walls agree
+at an index of 0.987-0.995, as high as true merges of RBPF maps, and only the
+pilasters disagree. Measured (sessions 24-25, with the search's
+`free_margin_cells`, the truth given as a prior; EXPERIMENTS.md, session 25) on
+the exchanges of `cslam run --world loop` (2 robots, 30 particles, seeds 0-9,
+ANN off and on), by overlap: under 30 m2 the true merges held 0 features in 91
+of 98, 1 in 5, 2 or more in 2; the aliases 2 or more in 14 of 15. Over 30 m2
+the true merges held up to 9 (bent maps misfit a few pilasters), hence the
+per-area allowance. The limits were set on those runs. Held out (seeds 10-19,
+and 3- and 4-robot `loop` runs: 510 placements) 2 false placements remained,
+against 131 on the code before (EXPERIMENTS.md, session 25). Smaller
+clusters are a wall a cell or two off; larger ones are bent walls or another
+robot seen driving by.
 """
 
 from __future__ import annotations
@@ -57,6 +78,10 @@ EDGE_M = 0.15
 MAX_CONTRADICTED_M = 1.5
 MAX_SOLID_M = 1.0
 _JOIN = np.ones((3, 3), np.uint8)  # cells two apart (one unseen between) are one obstacle
+FEATURE_MIN_M = 0.25  # 5 cells at 5 cm: a pilaster's face seen through
+FEATURE_MAX_M = 0.6
+MAX_FEATURES = 2
+FEATURE_AREA_M2 = 10.0  # and one or more per this much overlap (bent maps misfit a few on large overlaps)
 
 
 class _Side:
@@ -71,6 +96,8 @@ class _Side:
         to_wall = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, 5) * res
         to_unknown = cv2.distanceTransform((grid.log_odds != 0).astype(np.uint8), cv2.DIST_L2, 5) * res
         self.clear = free & (to_wall > far_m) & (to_unknown > edge_m)
+        # one cell off its walls (diagonal neighbours included): the wall features' test
+        self.near_clear = free & (to_wall > 1.5 * res) & (to_unknown > edge_m)
         self.occ_pts = render.points_of(occ, grid)
 
 
@@ -80,6 +107,7 @@ class Contradicted:
 
     joined_m: float  # cells up to two apart join (an outline seen with gaps)
     solid_m: float  # 8-connected cells only (a dotted trail splits into its dots)
+    features: int = 0  # wall features of either map the other saw through (both ways summed)
 
     def refused_size_m(self) -> float | None:
         """The size that reaches its limit (joined first: `MAX_CONTRADICTED_M`, then
@@ -90,9 +118,15 @@ class Contradicted:
             return self.solid_m
         return None
 
-    def refuses(self) -> bool:
-        """True when either size reaches its limit."""
-        return self.refused_size_m() is not None
+    def refuses_features(self, overlap_m2: float) -> bool:
+        """True when `MAX_FEATURES` or more wall features were seen through, and at
+        least one per `FEATURE_AREA_M2` of the maps' overlap (`overlap_m2`)."""
+        return self.features >= MAX_FEATURES and self.features * FEATURE_AREA_M2 >= overlap_m2
+
+    def refuses(self, overlap_m2: float = 0.0) -> bool:
+        """True when either size, or the wall features' count for an overlap of
+        `overlap_m2`, reaches its limit."""
+        return self.refused_size_m() is not None or self.refuses_features(overlap_m2)
 
 
 class ContradictionCheck:
@@ -120,29 +154,47 @@ class ContradictionCheck:
                            _Side(self._grids[1], self._far_m, self._edge_m, self._masks[1]))
         a, b = self._sides
         t = np.asarray(t, dtype=np.float64)
-        (j1, s1), (j2, s2) = self._one_way(b, a, t), self._one_way(a, b, tf.invert(t))
-        return Contradicted(max(j1, j2), max(s1, s2))
+        t_inv = tf.invert(t)
+        (j1, s1, f1), (j2, s2, f2) = self._one_way(b, a, t), self._one_way(a, b, t_inv)
+        return Contradicted(max(j1, j2), max(s1, s2), f1 + f2)
 
-    def _one_way(self, src: _Side, dst: _Side, t: np.ndarray) -> tuple[float, float]:
-        """Largest cluster (joined, solid) of `src`'s walls moved by `t` into `dst`'s far free space."""
+    def _one_way(self, src: _Side, dst: _Side, t: np.ndarray) -> tuple[float, float, int]:
+        """Largest cluster (joined, solid) of `src`'s walls moved by `t` into `dst`'s
+        far free space, and how many wall features of `src` `dst` saw through."""
         if src.occ_pts.shape[0] == 0:
-            return 0.0, 0.0
+            return 0.0, 0.0, 0
         ix, iy = dst.grid.cell_of(tf.apply(t, src.occ_pts)).T
         ny, nx = dst.clear.shape
         inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         ix, iy = ix[inside], iy[inside]
+        res = dst.grid.resolution_m
+        near = dst.near_clear[iy, ix]
+        features = 0
+        if near.any():
+            sizes = _solid_sizes(ix[near], iy[near]) * res
+            features = int(np.count_nonzero((sizes >= FEATURE_MIN_M - 1e-9) & (sizes <= FEATURE_MAX_M + 1e-9)))
         seen_through = dst.clear[iy, ix]
         if not seen_through.any():
-            return 0.0, 0.0
+            return 0.0, 0.0, features
         ix, iy = ix[seen_through], iy[seen_through]
-        # cluster in a window around the hits only: the map can be large
-        x0, y0 = int(ix.min()), int(iy.min())
-        mask = np.zeros((int(iy.max()) - y0 + 3, int(ix.max()) - x0 + 3), np.uint8)
-        mask[iy - y0 + 1, ix - x0 + 1] = 1
-        hit = mask.astype(bool)
+        mask, hit = _window(ix, iy)
         n, labels = cv2.connectedComponents(cv2.dilate(mask, _JOIN), connectivity=8)
         joined = np.bincount(labels[hit], minlength=n)[1:]
-        n, labels = cv2.connectedComponents(mask, connectivity=8)
-        solid = np.bincount(labels[hit], minlength=n)[1:]
-        res = dst.grid.resolution_m
-        return float(joined.max()) * res, float(solid.max()) * res
+        solid = _solid_sizes(ix, iy)
+        return float(joined.max()) * res, float(solid.max()) * res, features
+
+
+def _window(ix: np.ndarray, iy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cells (ix, iy) as a uint8 mask over a window around them only (the map
+    can be large), with a one-cell margin, and the same as bool."""
+    x0, y0 = int(ix.min()), int(iy.min())
+    mask = np.zeros((int(iy.max()) - y0 + 3, int(ix.max()) - x0 + 3), np.uint8)
+    mask[iy - y0 + 1, ix - x0 + 1] = 1
+    return mask, mask.astype(bool)
+
+
+def _solid_sizes(ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
+    """Cell counts of the 8-connected clusters of the (distinct) cells (ix, iy)."""
+    mask, hit = _window(ix, iy)
+    n, labels = cv2.connectedComponents(mask, connectivity=8)
+    return np.bincount(labels[hit], minlength=n)[1:]

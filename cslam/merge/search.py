@@ -9,7 +9,9 @@ Translation, per candidate rotation: B's coarse layers are rotated and
 correlated with A's by FFT, with the score
     sum occ_B * (occ_A - alpha free_A)  -  alpha * sum free_B * occ_A,
 so walls meeting walls count for a hypothesis and walls meeting free space
-against it. The best peaks over all rotations are the hypotheses.
+against it; free cells next to their own map's walls are left out
+(`SearchConfig.free_margin_cells`). The best peaks over all rotations are the
+hypotheses.
 """
 
 from __future__ import annotations
@@ -60,6 +62,17 @@ class SearchConfig:
             off.
         rotation_offset_peaks: how many of the best spectrum peaks get the
             extra rotations.
+        free_margin_cells: free cells this close (cells, Chebyshev) to their own
+            map's walls are left out of the free layers. The blurred walls of one
+            map spill onto the free cells in front of the other's walls, so with
+            them the correlation paid, at the truth of `cslam run`'s `loop`
+            exchanges, about half of what its walls earned, and the truth was
+            not among 60 peaks per rotation at most of the exchanges where a
+            half-turn alias won. Two cells found the truth at more of those
+            exchanges, but proposed more slid hypotheses that outrank the truth
+            and fail the index (the merge benchmark's `worlds` set: 73.7 %
+            success at >= 30 % overlap against 77.6 % with one cell and 78.9 %
+            with none; EXPERIMENTS.md, session 25).
     """
 
     coarse_cells: int = 160
@@ -72,6 +85,7 @@ class SearchConfig:
     large_factor: int = 3
     rotation_error_deg: float = 1.5
     rotation_offset_peaks: int = 2
+    free_margin_cells: int = 1
 
 
 @numba.njit(cache=True)
@@ -264,6 +278,12 @@ def _rotate_into_canvas(img: np.ndarray, yaw: float, size: int) -> tuple[np.ndar
     return out, np.hstack([r, t_corner[:, None]])
 
 
+def _off_walls(free: np.ndarray, occ: np.ndarray, margin_cells: int) -> np.ndarray:
+    """`free` without the cells within `margin_cells` (Chebyshev) of an `occ` cell."""
+    k = 2 * margin_cells + 1
+    return free & ~cv2.dilate(occ.view(np.uint8), np.ones((k, k), np.uint8)).view(bool)
+
+
 @dataclass
 class _Surface:
     """One rotation's correlation surface and the peaks read from it so far."""
@@ -311,6 +331,8 @@ class PairSearch:
         if large:
             yaws = _with_rotation_offsets(yaws, occ_b, grid_a.resolution_m, factor, cfg.rotation_error_deg,
                                           cfg.rotation_offset_peaks)
+        if cfg.free_margin_cells > 0:
+            free_a, free_b = _off_walls(free_a, occ_a, cfg.free_margin_cells), _off_walls(free_b, occ_b, cfg.free_margin_cells)
         oa, fa = render.coarse_layers(occ_a, free_a, factor, free_in_wall_blocks=not large)
         ob, fb = render.coarse_layers(occ_b, free_b, factor, free_in_wall_blocks=not large)
         hb, wb = ob.shape

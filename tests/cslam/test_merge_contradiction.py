@@ -105,23 +105,74 @@ def test_the_check_follows_the_transform():
     assert check.measure(t_true + [0.5, 0.0, 0.0]).joined_m > 3.0
 
 
-def test_office_twin_rooms_are_refused_for_their_furniture(monkeypatch):
+# where the search found the look-alike rooms' alias before session 25 (with the
+# contradiction check off it was accepted there, at acceptance index 0.980)
+OFFICE_TWIN_ALIAS = np.array([7.65, 0.0, -np.pi])
+
+
+def test_office_twin_rooms_are_refused_for_their_furniture():
     # the two robots' maps of one `cslam run --world office` (tests/data/README.md):
     # each mapped the south room at its end of the corridor, built to one plan
     a, b = load_map(DATA / "office_twin" / "robot_0.yaml"), load_map(DATA / "office_twin" / "robot_1.yaml")
-    res = api.merge_pair(a, b)
-    assert not res.accepted
-    assert "free space" in res.reason, res.reason
-    # without the check the look-alike placement is accepted, 10 m from the truth
-    limit_m = contradiction.MAX_CONTRADICTED_M
-    monkeypatch.setattr(contradiction, "MAX_CONTRADICTED_M", np.inf)
-    monkeypatch.setattr(contradiction, "MAX_SOLID_M", np.inf)
-    alias = api.merge_pair(a, b)
-    assert alias.accepted and alias.acceptance_index >= 0.98
+    assert not api.merge_pair(a, b).accepted
+    # the alias passes every count of the verification, 10 m from the truth ...
+    alias = api.verify.Verifier(a, b).check(OFFICE_TWIN_ALIAS)
+    assert alias.passes() and alias.acceptance_index >= 0.98
     truth = np.array([17.6, 0.0, np.pi])  # compose(inverse(spawn_0), spawn_1) of `office`
-    _, trans = tf.error(alias.transform, truth, np.zeros(2))
+    _, trans = tf.error(OFFICE_TWIN_ALIAS, truth, np.zeros(2))
     assert trans > 5.0
-    assert contradiction.ContradictionCheck(a, b).measure(alias.transform).joined_m > 2 * limit_m
+    # ... and only the other room's furniture, seen through, refuses it
+    assert contradiction.ContradictionCheck(a, b).measure(OFFICE_TWIN_ALIAS).joined_m > 2 * contradiction.MAX_CONTRADICTED_M
+    res = api.merge_pair(a, b, prior_hypotheses=[OFFICE_TWIN_ALIAS])
+    assert not res.accepted, res.reason
+
+
+LOOP_TRUTH = np.array([8.3, 2.3, np.pi / 2])  # `loop`'s robot_1 -> robot_0 from the spawns
+
+
+def _loop_features():
+    d = DATA / "loop_features"
+    return load_map(d / "robot_0.yaml"), load_map(d / "robot_1.yaml")
+
+
+def test_loop_half_turn_alias_is_refused_for_its_pilasters(monkeypatch):
+    # `cslam run --world loop` maps at its 80 s exchange (tests/data/README.md):
+    # the ring's corridors look alike after a half turn but for the pilasters
+    a, b = _loop_features()
+    res = api.merge_pair(a, b)
+    assert not res.accepted and "wall features" in res.reason, res.reason
+    check = contradiction.ContradictionCheck(a, b)
+    alias = check.measure(res.transform)
+    assert alias.features >= 5 and alias.refuses_features(res.overlap_cells * RES**2)
+    assert check.measure(LOOP_TRUTH).features == 0
+    # without the feature check the search's best is accepted: a half turn off
+    # the truth at acceptance index 0.988, walls agreeing as a true merge's do
+    monkeypatch.setattr(contradiction, "MAX_FEATURES", 10**9)
+    accepted = api.merge_pair(a, b)
+    assert accepted.accepted and accepted.acceptance_index >= 0.985
+    rot, trans = tf.error(accepted.transform, LOOP_TRUTH, b.known_centroid())
+    assert np.rad2deg(rot) > 170.0 and trans > 2.0
+
+
+@pytest.mark.parametrize(("features", "overlap_m2", "refused"), [
+    (1, 5.0, False),  # one feature: a true merge of bent maps has one now and then
+    (2, 20.0, True),
+    (2, 21.0, False),  # a large overlap holds more misfits: one per FEATURE_AREA_M2 is allowed
+    (9, 90.0, True),
+])
+def test_feature_rule_counts_per_overlap(features, overlap_m2, refused):
+    assert contradiction.MAX_FEATURES == 2 and contradiction.FEATURE_AREA_M2 == 10.0
+    assert contradiction.Contradicted(0.0, 0.0, features).refuses_features(overlap_m2) is refused
+
+
+def test_a_pilaster_seen_through_is_one_feature():
+    # B has a 0.3 x 0.15 m pilaster on A's right wall; A saw the wall bare
+    plain, b = _room(), _room()
+    b.log_odds[40:46, 100:103] = 3.0
+    got = contradiction.ContradictionCheck(plain, b).measure(np.zeros(3))
+    assert got.features == 1
+    # the maps agree without it
+    assert contradiction.ContradictionCheck(_room(), _room()).measure(np.zeros(3)).features == 0
 
 
 def test_a_true_merge_with_a_robots_trail_is_accepted(monkeypatch):
@@ -129,8 +180,7 @@ def test_a_true_merge_with_a_robots_trail_is_accepted(monkeypatch):
     # robot drive through a doorway and kept its dotted trail, where robot_0 saw
     # clear floor. Joined, the trail is 0.6 m of obstacle; solid, its dots are
     # 0.05-0.15 m each. Given the alignment as a prior (as the pipeline passes
-    # a pair's last accepted one; on these final maps the search alone does
-    # not propose it), the merge is accepted there
+    # a pair's last accepted one), the merge is accepted
     import json
 
     d = DATA / "office_trail"
@@ -141,8 +191,12 @@ def test_a_true_merge_with_a_robots_trail_is_accepted(monkeypatch):
     assert got.solid_m <= 0.25
     res = api.merge_pair(a, b, prior_hypotheses=[ref])
     assert res.accepted, res.reason
+    # the search (since session 25) proposes an alignment of its own, 0.09 m from
+    # `ref` and fitting the bent maps better; `ref` is the nearest fit to the start
+    # poses, not the best one
     rot, trans = tf.error(res.transform, ref, b.known_centroid())
-    assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
+    assert np.rad2deg(rot) <= 1.0 and trans <= 0.10
+    assert res.acceptance_index >= api.verify.Verifier(a, b).check(ref).acceptance_index
     # a joined limit low enough to catch the twin aliases the solid one does
     # would refuse this true merge
     monkeypatch.setattr(contradiction, "MAX_CONTRADICTED_M", 0.6)
@@ -153,9 +207,9 @@ def test_a_true_merge_with_a_robots_trail_is_accepted(monkeypatch):
 def test_merge_command_says_why_a_map_stays_unmerged(tmp_path, capsys):
     from cslam.cli import main
 
-    paths = [DATA / "office_twin" / f"robot_{k}.yaml" for k in (0, 1)]
+    paths = [DATA / "loop_features" / f"robot_{k}.yaml" for k in (0, 1)]
     assert main(["merge", *map(str, paths), "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
     assert "robot_1: not merged" in out
-    assert "nearest: no reliable overlap yet: an obstacle with" in out
+    assert "nearest: no reliable overlap yet: 6 wall features (pilasters, posts)" in out
     assert "robot_0: merged" in out and out.count("nearest:") == 1

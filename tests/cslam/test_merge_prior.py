@@ -1,8 +1,10 @@
 """Prior hypotheses: an alignment accepted at an earlier exchange is tried again, and judged again.
 
-The `loop_contacts` maps (tests/data/README.md) are a pair the search alone misses
-although the truth fits them at acceptance index 0.9997; the `office_twin` maps are
-two look-alike rooms whose alias only the contradiction check refuses.
+The `loop_features` maps (tests/data/README.md) are a pair the search alone does
+not merge (its best is the ring's half-turn alias, refused for its pilasters)
+although the truth fits them at acceptance index 0.9992. The `loop_contacts`
+maps are a pair whose truth the search missed until it left the free cells next
+to walls out of its correlation (`SearchConfig.free_margin_cells`).
 """
 
 from pathlib import Path
@@ -12,7 +14,7 @@ import pytest
 
 from cslam.errors import InputError
 from cslam.io.mapserver import load_map
-from cslam.merge import api, contradiction
+from cslam.merge import api, contradiction, search
 from cslam.merge import transform as tf
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -20,16 +22,34 @@ LOOP_TRUTH = np.array([8.3, 2.3, np.pi / 2])  # B -> A from the true start poses
 
 
 def _loop_maps():
-    return load_map(DATA / "loop_contacts" / "robot_0.yaml"), load_map(DATA / "loop_contacts" / "robot_1.yaml")
+    return load_map(DATA / "loop_features" / "robot_0.yaml"), load_map(DATA / "loop_features" / "robot_1.yaml")
 
 
-def test_search_alone_misses_the_loop_pair():
-    # the premise of the next test: on these maps the search proposes no hypothesis near the truth
+def test_search_alone_does_not_merge_the_loop_pair():
+    # the premise of the next tests: on these maps the search's best is an alias, refused
     a, b = _loop_maps()
     res = api.merge_pair(a, b)
-    # if a better search now finds it, the prior tests below need another such pair
+    # if a better search now finds the truth, the prior tests below need another such pair
     assert not res.accepted, f"the search alone now merges this pair ({res.transform}): pick another for the prior tests"
     assert api.verify.Verifier(a, b).check(LOOP_TRUTH).acceptance_index > 0.999
+
+
+def _near(t, truth, centroid, rot_deg=2.0, trans_m=0.3):
+    rot, trans = tf.error(t, truth, centroid)
+    return np.rad2deg(rot) <= rot_deg and trans <= trans_m
+
+
+def test_free_cells_next_to_walls_are_left_out_of_the_search():
+    # loop_contacts: with the free cells next to walls in its free layers, the
+    # correlation pays at the truth for the walls' blur on them, and none of the
+    # search's hypotheses is near the truth; without them, one is, and it is merged
+    a, b = load_map(DATA / "loop_contacts" / "robot_0.yaml"), load_map(DATA / "loop_contacts" / "robot_1.yaml")
+    c = b.known_centroid()
+    old = search.SearchConfig(free_margin_cells=0)
+    assert not any(_near(t, LOOP_TRUTH, c) for t, _ in search.PairSearch(a, b, old).hypotheses())
+    assert any(_near(t, LOOP_TRUTH, c) for t, _ in search.PairSearch(a, b).hypotheses())
+    res = api.merge_pair(a, b)
+    assert res.accepted and _near(res.transform, LOOP_TRUTH, c, 1.0, 0.10), (res.reason, res.transform)
 
 
 @pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.12, -0.08, np.deg2rad(1.5))])
@@ -44,15 +64,14 @@ def test_an_earlier_alignment_is_found_again(offset):
 
 
 def test_a_prior_passes_the_same_checks(monkeypatch):
-    # the look-alike rooms' alias, as a merge without the contradiction check accepts it
-    a, b = load_map(DATA / "office_twin" / "robot_0.yaml"), load_map(DATA / "office_twin" / "robot_1.yaml")
+    # the ring's half-turn alias, as a merge without the wall-feature check accepts it
+    a, b = _loop_maps()
     with monkeypatch.context() as m:
-        m.setattr(contradiction, "MAX_CONTRADICTED_M", np.inf)
-        m.setattr(contradiction, "MAX_SOLID_M", np.inf)
+        m.setattr(contradiction, "MAX_FEATURES", 10**9)
         alias = api.merge_pair(a, b)
     assert alias.accepted
     res = api.merge_pair(a, b, prior_hypotheses=[alias.transform])
-    assert not res.accepted and "free space" in res.reason, res.reason
+    assert not res.accepted and "wall features" in res.reason, res.reason
 
 
 def test_merge_maps_passes_priors_per_pair():
