@@ -145,15 +145,26 @@ def test_the_wide_search_asks_more_and_refuses_the_loop_rings_look_alike_corners
     # A's at the ring's half-turn alias, acceptance index 0.987. Testing 200
     # hypotheses instead of 12 makes a spurious pass likelier, so the wide
     # search's winner needs 0.99; at the usual 0.98 this false merge would go in.
+    # Since session 25 the wall-feature check refuses it first, and the search,
+    # which leaves free cells next to walls out, proposes it without the wide
+    # search; the test of the wide search's limit turns both changes off.
     import json
+    from dataclasses import replace
     from pathlib import Path
 
     from cslam.io.mapserver import load_map
-    from cslam.merge import api
+    from cslam.merge import api, contradiction, search
 
     d = Path(__file__).resolve().parents[1] / "data" / "loop_corners"
     a, b = load_map(d / "a.yaml"), load_map(d / "b.yaml")
     assert json.loads((d / "truth.json").read_text())["kind"] == "disjoint"
+    res = api.merge_pair(a, b, rng=np.random.default_rng([0, 12]))
+    assert not res.accepted and "wall features" in res.reason, res.reason
+    monkeypatch.setattr(contradiction, "MAX_FEATURES", 10**9)
+    before = search.SearchConfig(free_margin_cells=0)
+    pair_search = search.PairSearch
+    monkeypatch.setattr(search, "PairSearch", lambda ga, gb, cfg=before, **kw: pair_search(ga, gb, cfg, **kw))
+    monkeypatch.setattr(api, "_WIDE_SEARCH", replace(api._WIDE_SEARCH, free_margin_cells=0))
     res = api.merge_pair(a, b, rng=np.random.default_rng([0, 12]))
     assert not res.accepted
     assert "found only by the wide search" in res.reason, res.reason
