@@ -231,15 +231,18 @@ def merge_pair(
         searched=[t for _, t in scored],
         contradiction=contradiction.ContradictionCheck(grid_a, grid_b, masks=masks),
     )
-    refined = []
+    refined, started = [], []
     for v0, t in scored[:_REFINE_TOP]:
         if v0.rank < _AMBIGUITY_RATIO * scored[0][0].rank:
             continue  # far behind the leader: refining it would change nothing
         t_ref, _ = ctx.refiner.refine(t)
         refined.append((verifier.check(t_ref), t_ref))
+        started.append(t)
     # a prior (an earlier exchange's alignment) is refined wherever it ranks: a
     # few cm off on the grown maps, its coarse check can rank it below an alias
     for t in priors:
+        if any(t is s for s in started):
+            continue  # refined above already (`scored` holds the same arrays)
         t_ref, _ = ctx.refiner.refine(t)
         v = verifier.check(t_ref)
         if not v.contact_only:
@@ -370,10 +373,11 @@ def _judge(
             f"{NO_OVERLAP}: an obstacle with {size_m:.2f} m of surface in one map stands in "
             f"the other's free space (a look-alike place, or the place changed)"
         )
-    if seen.refuses_features(best_v.overlap_cells * ctx.res_m ** 2):
+    overlap_m2 = best_v.overlap_cells * ctx.res_m ** 2
+    if seen.refuses_features(overlap_m2):
         return reject(
             f"{NO_OVERLAP}: {seen.features} wall features (pilasters, posts) of one map stand in "
-            f"the other's free space, over {best_v.overlap_cells * ctx.res_m ** 2:.0f} m2 of overlap (a look-alike place)"
+            f"the other's free space, over {overlap_m2:.0f} m2 of overlap (a look-alike place)"
         )
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
 

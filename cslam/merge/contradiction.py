@@ -123,10 +123,10 @@ class Contradicted:
         least one per `FEATURE_AREA_M2` of the maps' overlap (`overlap_m2`)."""
         return self.features >= MAX_FEATURES and self.features * FEATURE_AREA_M2 >= overlap_m2
 
-    def refuses(self, overlap_m2: float = 0.0) -> bool:
-        """True when either size, or the wall features' count for an overlap of
-        `overlap_m2`, reaches its limit."""
-        return self.refused_size_m() is not None or self.refuses_features(overlap_m2)
+    def refuses(self) -> bool:
+        """True when either size reaches its limit (the wall features' rule needs
+        the overlap: `refuses_features`)."""
+        return self.refused_size_m() is not None
 
 
 class ContradictionCheck:
