@@ -16,6 +16,7 @@ from cslam.io.mapserver import load_map
 from cslam.maps import OccupancyMap
 from cslam.merge import api, contradiction
 from cslam.merge import transform as tf
+from tests.cslam.run_maps import LOOP_TRUTH, robot_maps
 
 RES = 0.05
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -113,7 +114,7 @@ OFFICE_TWIN_ALIAS = np.array([7.65, 0.0, -np.pi])
 def test_office_twin_rooms_are_refused_for_their_furniture():
     # the two robots' maps of one `cslam run --world office` (tests/data/README.md):
     # each mapped the south room at its end of the corridor, built to one plan
-    a, b = load_map(DATA / "office_twin" / "robot_0.yaml"), load_map(DATA / "office_twin" / "robot_1.yaml")
+    a, b = robot_maps("office_twin")
     assert not api.merge_pair(a, b).accepted
     # the alias passes every count of the verification, 10 m from the truth ...
     alias = api.verify.Verifier(a, b).check(OFFICE_TWIN_ALIAS)
@@ -127,18 +128,10 @@ def test_office_twin_rooms_are_refused_for_their_furniture():
     assert not res.accepted, res.reason
 
 
-LOOP_TRUTH = np.array([8.3, 2.3, np.pi / 2])  # `loop`'s robot_1 -> robot_0 from the spawns
-
-
-def _loop_features():
-    d = DATA / "loop_features"
-    return load_map(d / "robot_0.yaml"), load_map(d / "robot_1.yaml")
-
-
 def test_loop_half_turn_alias_is_refused_for_its_pilasters(monkeypatch):
     # `cslam run --world loop` maps at its 80 s exchange (tests/data/README.md):
     # the ring's corridors look alike after a half turn but for the pilasters
-    a, b = _loop_features()
+    a, b = robot_maps("loop_features")
     res = api.merge_pair(a, b)
     assert not res.accepted and "wall features" in res.reason, res.reason
     check = contradiction.ContradictionCheck(a, b)

@@ -7,22 +7,17 @@ maps are a pair whose truth the search missed until it left the free cells next
 to walls out of its correlation (`SearchConfig.free_margin_cells`).
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from cslam.errors import InputError
-from cslam.io.mapserver import load_map
 from cslam.merge import api, contradiction, search
 from cslam.merge import transform as tf
-
-DATA = Path(__file__).resolve().parents[1] / "data"
-LOOP_TRUTH = np.array([8.3, 2.3, np.pi / 2])  # B -> A from the true start poses
+from tests.cslam.run_maps import LOOP_TRUTH, robot_maps
 
 
 def _loop_maps():
-    return load_map(DATA / "loop_features" / "robot_0.yaml"), load_map(DATA / "loop_features" / "robot_1.yaml")
+    return robot_maps("loop_features")
 
 
 def test_search_alone_does_not_merge_the_loop_pair():
@@ -43,7 +38,7 @@ def test_free_cells_next_to_walls_are_left_out_of_the_search():
     # loop_contacts: with the free cells next to walls in its free layers, the
     # correlation pays at the truth for the walls' blur on them, and none of the
     # search's hypotheses is near the truth; without them, one is, and it is merged
-    a, b = load_map(DATA / "loop_contacts" / "robot_0.yaml"), load_map(DATA / "loop_contacts" / "robot_1.yaml")
+    a, b = robot_maps("loop_contacts")
     c = b.known_centroid()
     old = search.SearchConfig(free_margin_cells=0)
     assert not any(_near(t, LOOP_TRUTH, c) for t, _ in search.PairSearch(a, b, old).hypotheses())
