@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cslam.merge.confirm import ConfirmConfig, PairConfirmation
 from cslam.scan import ScanSpec
 from cslam.worker import LocalSlamWorker, ProcessSlamWorker, SlamResult, Snapshot, WorkerDied
 
@@ -66,6 +67,8 @@ class PipelineConfig:
             worker two exchanges' readings queued, so a robot whose filter runs
             ahead does not idle while another catches up; 0 merges each exchange in
             the step it is due.
+        confirm: how many consecutive exchanges must accept a pair's alignment
+            before it is fused (`merge.confirm`).
     """
 
     merge_every_s: float = 10.0
@@ -73,6 +76,7 @@ class PipelineConfig:
     workers: str = "process"
     link: object = None  # cslam.link.LinkConfig; None = a perfect link
     exchanges_in_flight: int = 2
+    confirm: ConfirmConfig = field(default_factory=ConfirmConfig)
 
     def __post_init__(self) -> None:
         if not (self.merge_every_s > 0):
@@ -123,7 +127,7 @@ def worker_threads(n_workers: int, cpus: int | None = None) -> int:
     return max(1, min(int(numba.config.NUMBA_NUM_THREADS), cpus // max(1, int(n_workers))))
 
 
-def merge_exchange(maps: list, names: list[str], accepted_pairs: dict[tuple[str, str], np.ndarray],
+def merge_exchange(maps: list, names: list[str], confirmation: PairConfirmation,
                    method: str, seed: int, index: int):
     """Merge one map exchange as a run does (no start poses given).
 
@@ -133,32 +137,36 @@ def merge_exchange(maps: list, names: list[str], accepted_pairs: dict[tuple[str,
     starts afresh on every pair and can miss, on grown maps, what it found
     before (loop, lds01_worst, seed 0: accepted at 7 of 16 exchanges, the
     last one refused, with the truth's acceptance index 0.9997 on the final
-    maps and none of its 12 hypotheses near it).
+    maps and none of its 12 hypotheses near it). An alignment a pair shows
+    for the first time is held until the next exchange accepts it again
+    (`merge.confirm`).
 
     Args:
         maps, names: the robots' maps at this exchange and their names, in the
             run's agent order (the first is the reference).
-        accepted_pairs: {(name_i, name_j): transform of j into i's frame} accepted
-            at earlier exchanges; this exchange's accepted pairs are written into it.
+        confirmation: the pairs' fused and held alignments from earlier
+            exchanges; updated with this exchange's.
         method: the merge method (`merge.api.METHODS`).
         seed, index: the run's seed and the exchange's index among the merges so
             far, which seed the merger's generator.
 
     Returns:
-        The `merge.api.MergeResult`.
+        The `merge.api.MergeResult`; a held pair's result is not accepted and
+        its reason starts with "held".
     """
     from cslam.merge.api import merge_maps
 
-    priors = {
-        (i, j): accepted_pairs[(a, b)]
-        for i, a in enumerate(names) for j, b in enumerate(names)
-        if i < j and (a, b) in accepted_pairs
-    }
-    result = merge_maps(maps, names, method=method, rng=np.random.default_rng(seed + 7 + index), prior_pairs=priors)
-    for (i, j), pair in result.pairs.items():
-        if pair.accepted:
-            accepted_pairs[(names[i], names[j])] = np.array(pair.transform, dtype=np.float64)
-    return result
+    priors = {}
+    for i, a in enumerate(names):
+        for j, b in enumerate(names):
+            if i < j and confirmation.priors((a, b)):
+                priors[(i, j)] = np.array(confirmation.priors((a, b)))
+
+    def review(i: int, j: int, pair, grid_b):
+        return confirmation.review((names[i], names[j]), pair, grid_b)
+
+    return merge_maps(maps, names, method=method, rng=np.random.default_rng(seed + 7 + index),
+                      prior_pairs=priors, review=review)
 
 
 def get_worker(name: str, spec: ScanSpec, slam_config, seed: int, kind: str, threads: int | None = None):
@@ -208,7 +216,7 @@ class CslamPipeline:
         self._positions: dict[str, np.ndarray] = {}
         # (agent a, agent b) -> the last accepted transform of b's map into a's
         # (a before b in `agents`): tried again at every later merge
-        self._accepted_pairs: dict[tuple[str, str], np.ndarray] = {}
+        self._confirmation = PairConfirmation(config.confirm)
 
     # -- the step, as pseudocode ---------------------------------------------------
     def step(self, observations: dict, t: float, positions: dict | None = None) -> list[MergeRecord]:
@@ -378,7 +386,7 @@ class CslamPipeline:
         names = [a for a in self.agents if a in snaps and snaps[a].n_processed > 0]
         if len(names) < 2:
             return None
-        result = merge_exchange([snaps[a].map for a in names], names, self._accepted_pairs,
+        result = merge_exchange([snaps[a].map for a in names], names, self._confirmation,
                                 self.config.merge_method, self._seed, len(self.merges))
         n_acc = sum(1 for tr in result.transforms if tr.accepted) - 1  # the reference is trivially "accepted"
         places = tuple((tr.name, float(tr.dx), float(tr.dy), float(tr.dyaw), bool(tr.accepted))
@@ -437,7 +445,7 @@ class CslamPipeline:
             # and the link's queue one object.
             "received": dict(self._received),
             "positions": dict(self._positions),
-            "accepted_pairs": dict(self._accepted_pairs),
+            "confirmation": self._confirmation.state(),
         }
 
     def load_state(self, state: dict) -> None:
@@ -468,7 +476,10 @@ class CslamPipeline:
         self.link.load_state(state["link"])
         self._received = dict(state["received"])
         self._positions = {a: np.asarray(p, dtype=np.float64) for a, p in state["positions"].items()}
-        self._accepted_pairs = {tuple(k): np.asarray(v, dtype=np.float64) for k, v in state["accepted_pairs"].items()}
+        if "confirmation" in state:
+            self._confirmation.load_state(state["confirmation"])
+        else:  # a checkpoint from before merge.confirm: its alignments were fused ones
+            self._confirmation.load_state({"fused": state.get("accepted_pairs", {})})
 
     def close(self) -> None:
         for w in self.slam.values():

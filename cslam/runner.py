@@ -31,6 +31,9 @@ class RunConfig:
         max_duration_s: sim seconds before the run stops even if routes are not done.
         steps: control steps to run (None: until every route is done or max_duration_s).
         merge_every_s: sim seconds between map exchanges.
+        merge_confirm: map exchanges in a row that must accept a robot pair's
+            alignment before it is fused (`merge.confirm`; 1: fuse what any
+            exchange accepts).
         seed: seeds the env, each filter and the merger.
         kinematic: the simulator's fast mode (exact diff-drive, no dynamics).
         noise: the LDS-01 noise model on (False: noise-free sensor).
@@ -50,6 +53,7 @@ class RunConfig:
     max_duration_s: float = 240.0
     steps: int | None = None
     merge_every_s: float = 10.0
+    merge_confirm: int = 2
     seed: int = 0
     kinematic: bool = False
     noise: bool = True
@@ -73,6 +77,8 @@ class RunConfig:
             raise InputError(f"--duration must be > 0, got {self.max_duration_s}")
         if not (self.merge_every_s > 0):
             raise InputError(f"--merge-every must be > 0, got {self.merge_every_s}")
+        if not (isinstance(self.merge_confirm, int) and not isinstance(self.merge_confirm, bool) and self.merge_confirm >= 1):
+            raise InputError(f"--merge-confirm must be an integer >= 1, got {self.merge_confirm!r}")
         if self.laps < 1:
             raise InputError(f"--laps must be >= 1, got {self.laps}")
         return self
@@ -102,7 +108,7 @@ def load_run_config(path: str | Path, **overrides) -> RunConfig:
     if unknown:
         raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
     kinds = {"world": str, "robots": int, "particles": int, "ann": str, "max_duration_s": float, "steps": int,
-             "merge_every_s": float, "seed": int, "kinematic": bool, "noise": bool, "slam_profile": str,
+             "merge_every_s": float, "merge_confirm": int, "seed": int, "kinematic": bool, "noise": bool, "slam_profile": str,
              "workers": str, "merge_method": str, "gif": bool, "laps": int, "faults": dict, "link": dict, "env_cfg": dict}
     for k, v in data.items():
         kind = kinds[k]
@@ -206,6 +212,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
     from sim.env import parallel_env
     from sim.follower import PurePursuit
 
+    from cslam.merge.confirm import ConfirmConfig
     from cslam.pipeline import CslamPipeline, PipelineConfig
     from cslam.sensor_model import load_sensor_model
 
@@ -230,7 +237,7 @@ def simulate(cfg: RunConfig, *, progress: bool = True, on_merge=None, checkpoint
     pipeline = CslamPipeline(
         agents, spec, slam_config_for(cfg), models,
         PipelineConfig(merge_every_s=cfg.merge_every_s, merge_method=cfg.merge_method, workers=cfg.workers,
-                       link=_link_config(cfg.link)),
+                       link=_link_config(cfg.link), confirm=ConfirmConfig(exchanges=cfg.merge_confirm)),
         seed=cfg.seed,
     )
     desc = env.robot_desc

@@ -32,6 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", dest="max_duration_s", type=float, default=None, help="max sim seconds (default 240)")
     p.add_argument("--merge-every", dest="merge_every_s", type=float, default=None, metavar="SECONDS",
                    help="sim seconds between map exchanges (default 10)")
+    p.add_argument("--merge-confirm", dest="merge_confirm", type=int, default=None, metavar="N",
+                   help="map exchanges in a row that must accept a robot pair's alignment before it is "
+                        "fused (default 2; 1: fuse what any exchange accepts)")
     p.add_argument("--merge-method", choices=["ours", "mexplore"], default=None)
     p.add_argument("--profile", dest="slam_profile", default=None, help="SLAM profile (turtlebot3, sick) or a config YAML")
     p.add_argument("--fast", dest="kinematic", action="store_const", const=True, default=None,
@@ -56,7 +59,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/run"), help="output folder (default runs/run)")
 
 
-_FIELDS = ("world", "robots", "particles", "ann", "steps", "max_duration_s", "merge_every_s", "merge_method",
+_FIELDS = ("world", "robots", "particles", "ann", "steps", "max_duration_s", "merge_every_s", "merge_confirm", "merge_method",
            "slam_profile", "kinematic", "noise", "workers", "gif", "seed", "laps")
 
 

@@ -24,7 +24,7 @@ Either way a rejected pair reports "no reliable overlap yet" and fuses nothing.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -534,6 +534,7 @@ def merge_maps(
     reference: int = 0,
     rng: np.random.Generator | None = None,
     prior_pairs: Mapping[tuple[int, int], np.ndarray] | None = None,
+    review: Callable[[int, int, PairResult, OccupancyMap], PairResult] | None = None,
 ) -> MergeResult:
     """Merge N maps into the reference map's frame.
 
@@ -543,10 +544,15 @@ def merge_maps(
     Maps not connected to the reference stay out of the fused map.
 
     Args:
-        prior_pairs: {(i, j): transform of map j into map i's frame} to try
-            for that pair besides the search's hypotheses (`merge_pair`'s
-            `prior_hypotheses`; i < j), e.g. the alignments an earlier merge
-            of these robots accepted. Ignored by the m-explore method.
+        prior_pairs: {(i, j): transform of map j into map i's frame, or a
+            [K, 3] array of them} to try for that pair besides the search's
+            hypotheses (`merge_pair`'s `prior_hypotheses`; i < j), e.g. the
+            alignments an earlier merge of these robots accepted. Ignored by
+            the m-explore method.
+        review: called as review(i, j, pair, map_j) on each pair's result
+            before the global alignment, which uses what it returns (a run's
+            exchanges hold an alignment until a later one confirms it,
+            `merge.confirm`); `pairs` in the result holds what it returned.
 
     Raises:
         InputError: fewer than one map, a bad reference, names of the wrong
@@ -574,8 +580,10 @@ def merge_maps(
     pairs: dict[tuple[int, int], PairResult] = {}
     for i in range(n):
         for j in range(i + 1, n):
-            prior = [prior_pairs[(i, j)]] if (i, j) in prior_pairs else []  # merge_pair's m-explore ignores it
-            pairs[(i, j)] = merge_pair(grids[i], grids[j], method=method, rng=rng, prior_hypotheses=prior)
+            given = np.asarray(prior_pairs.get((i, j), np.empty((0, 3))), dtype=np.float64)
+            prior = list(given) if given.ndim == 2 else [given]  # merge_pair checks each is 3 numbers
+            pair = merge_pair(grids[i], grids[j], method=method, rng=rng, prior_hypotheses=prior)  # m-explore ignores priors
+            pairs[(i, j)] = review(i, j, pair, grids[j]) if review is not None else pair
     centroids = [g.known_centroid() for g in grids]
     to_ref, parent_edge, inconsistent = multi.spanning_alignment(n, pairs, reference, centroids)
     fused = fuse.fuse(grids, to_ref, reference)

@@ -83,23 +83,25 @@ def load_exchange(path: Path) -> tuple[float, dict[str, OccupancyMap]]:
     return float(z["t_s"]), maps
 
 
-def replay_run(folder: Path, use_priors: bool = True) -> list[dict]:
+def replay_run(folder: Path, use_priors: bool = True, confirm: int = 2) -> list[dict]:
     """Merge every recorded exchange again as the pipeline does.
 
     Returns one row per exchange and robot but the reference: t_s, name,
     accepted, false (accepted and off the truth by the metrics' rule), the
-    errors, and the pair results (index, reason) behind it."""
+    errors, and the pair results (index, reason) behind it. `confirm`: the
+    exchanges that must accept an alignment in a row (`merge.confirm`)."""
+    from cslam.merge.confirm import ConfirmConfig, PairConfirmation
     from cslam.pipeline import merge_exchange
 
     starts = {k: np.array(v) for k, v in json.loads((folder / "starts.json").read_text()).items()}
     seed = int(folder.name.removeprefix("seed"))
-    accepted_pairs: dict[tuple[str, str], np.ndarray] = {}
+    confirmation = PairConfirmation(ConfirmConfig(exchanges=confirm))
     rows = []
     for k, path in enumerate(sorted(folder.glob("ex*.npz"))):
         t, maps = load_exchange(path)
         if not use_priors:
-            accepted_pairs.clear()
-        res = merge_exchange(list(maps.values()), list(maps), accepted_pairs, "ours", seed, k)
+            confirmation = PairConfirmation(ConfirmConfig(exchanges=confirm))
+        res = merge_exchange(list(maps.values()), list(maps), confirmation, "ours", seed, k)
         ref = res.transforms[0].name
         for tr in res.transforms[1:]:
             e = placement_error((tr.dx, tr.dy, tr.dyaw), tr.name, ref, starts)
@@ -112,15 +114,15 @@ def replay_run(folder: Path, use_priors: bool = True) -> list[dict]:
 
 
 def _replay_one(args: tuple) -> tuple[str, list[dict]]:
-    folder, use_priors = args
-    return folder.name, replay_run(folder, use_priors)
+    folder, use_priors, confirm = args
+    return folder.name, replay_run(folder, use_priors, confirm)
 
 
 def replay(a) -> None:
     folders = sorted(p for p in Path(a.folder).glob("seed*") if (p / "starts.json").exists())
     totals = dict(placements=0, accepted=0, false=0, runs_false=0, runs=0)
     with ProcessPoolExecutor(a.workers) as pool:
-        for name, rows in pool.map(_replay_one, [(f, not a.no_priors) for f in folders]):
+        for name, rows in pool.map(_replay_one, [(f, not a.no_priors, a.confirm) for f in folders]):
             line = "".join("F" if r["false"] else ("+" if r["accepted"] else ".") for r in rows)
             print(f"{name:8s} {line}", flush=True)
             if a.verbose:
@@ -150,6 +152,8 @@ def main(argv=None) -> int:
     q = sub.add_parser("replay")
     q.add_argument("folder")
     q.add_argument("--no-priors", action="store_true", help="merge every exchange afresh")
+    q.add_argument("--confirm", type=int, default=2,
+                   help="exchanges in a row that must accept an alignment before it is fused (1: none held)")
     q.add_argument("--workers", type=int, default=2)
     q.add_argument("--verbose", action="store_true")
     a = p.parse_args(argv)
