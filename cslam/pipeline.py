@@ -214,8 +214,8 @@ class CslamPipeline:
         self.link = Link(config.link or LinkConfig(), np.random.default_rng(self._seed + 99))
         self._received: dict[str, Snapshot] = {}
         self._positions: dict[str, np.ndarray] = {}
-        # (agent a, agent b) -> the last accepted transform of b's map into a's
-        # (a before b in `agents`): tried again at every later merge
+        # each pair's fused and held alignments (b's map into a's, a before b in
+        # `agents`): tried again at every later merge
         self._confirmation = PairConfirmation(config.confirm)
 
     # -- the step, as pseudocode ---------------------------------------------------

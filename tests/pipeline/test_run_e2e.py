@@ -73,6 +73,10 @@ def test_bad_option_exits_with_one_line(capsys, tmp_path):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--particles" in err[0]
+    rc = cli_main(["run", "--merge-confirm", "0", "--out", str(tmp_path)])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--merge-confirm must be an integer >= 1, got 0" in err[0]
     rc = cli_main(["run", "--world", str(tmp_path / "nope.yaml"), "--steps", "2", "--out", str(tmp_path)])
     assert rc == 2
     assert "nope.yaml" in capsys.readouterr().err
