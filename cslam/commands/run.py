@@ -34,7 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="sim seconds between map exchanges (default 10)")
     p.add_argument("--merge-confirm", dest="merge_confirm", type=int, default=None, metavar="N",
                    help="map exchanges in a row that must accept a robot pair's alignment before it is "
-                        "fused (default 2; 1: fuse what any exchange accepts)")
+                        "fused (default 2; 1: fuse what any exchange accepts); a pair first accepted at the last "
+                        "exchange stays unmerged")
     p.add_argument("--merge-method", choices=["ours", "mexplore"], default=None)
     p.add_argument("--profile", dest="slam_profile", default=None, help="SLAM profile (turtlebot3, sick) or a config YAML")
     p.add_argument("--fast", dest="kinematic", action="store_const", const=True, default=None,
