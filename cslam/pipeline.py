@@ -158,9 +158,9 @@ def merge_exchange(maps: list, names: list[str], confirmation: PairConfirmation,
 
     priors = {}
     for i, a in enumerate(names):
-        for j, b in enumerate(names):
-            if i < j and confirmation.priors((a, b)):
-                priors[(i, j)] = np.array(confirmation.priors((a, b)))
+        for j, b in enumerate(names[i + 1:], start=i + 1):
+            if tried := confirmation.priors((a, b)):
+                priors[(i, j)] = np.array(tried)
 
     def review(i: int, j: int, pair, grid_b):
         return confirmation.review((names[i], names[j]), pair, grid_b)

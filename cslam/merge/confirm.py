@@ -53,10 +53,8 @@ class ConfirmConfig:
 
 def same_alignment(t1: np.ndarray, t2: np.ndarray, centre_b: np.ndarray, config: ConfirmConfig) -> bool:
     """Whether two transforms of map B place B's `centre_b` (and its heading) alike."""
-    p1 = tf.apply(np.asarray(t1, dtype=np.float64), centre_b[None, :])[0]
-    p2 = tf.apply(np.asarray(t2, dtype=np.float64), centre_b[None, :])[0]
-    turn = abs(float(np.angle(np.exp(1j * (float(t1[2]) - float(t2[2]))))))
-    return bool(np.hypot(*(p1 - p2)) <= config.max_shift_m and np.degrees(turn) <= config.max_turn_deg)
+    turn, shift = tf.error(np.asarray(t1, dtype=np.float64), np.asarray(t2, dtype=np.float64), centre_b)
+    return bool(shift <= config.max_shift_m and np.degrees(turn) <= config.max_turn_deg)
 
 
 @dataclass
@@ -97,14 +95,10 @@ class PairConfirmation:
             return pair
         t = np.asarray(pair.transform, dtype=np.float64)
         centre = np.asarray(grid_b.known_centroid(), dtype=np.float64)
-        if key in self.fused and same_alignment(t, self.fused[key], centre, self.config):
-            self.fused[key] = t
-            self.held.pop(key, None)
-            return pair
-        count = 1
-        if key in self.held and same_alignment(t, self.held[key][0], centre, self.config):
-            count = self.held[key][1] + 1
-        if count >= self.config.exchanges:
+        near_fused = key in self.fused and same_alignment(t, self.fused[key], centre, self.config)
+        held = self.held.get(key)
+        count = held[1] + 1 if held is not None and same_alignment(t, held[0], centre, self.config) else 1
+        if near_fused or count >= self.config.exchanges:
             self.fused[key] = t
             self.held.pop(key, None)
             return pair

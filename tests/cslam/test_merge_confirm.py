@@ -9,13 +9,12 @@ on each other, 9 m off. At 20 s the same alignment is refused.
 import numpy as np
 import pytest
 
-from cslam.io.mapserver import load_map
 from cslam.maps import OccupancyMap
 from cslam.merge import api
 from cslam.merge import transform as tf
 from cslam.merge.confirm import HELD, ConfirmConfig, PairConfirmation, same_alignment
 from cslam.pipeline import merge_exchange
-from tests.cslam.run_maps import DATA
+from tests.cslam.run_maps import robot_maps
 
 # robot_1's map into robot_0's, from the spawns robot_0 (0.8, 0.8, 0) and robot_1 (7.2, 7.2, pi)
 MAZE_TRUTH = np.array([6.4, 6.4, np.pi])
@@ -23,7 +22,7 @@ KEY = ("robot_0", "robot_1")
 
 
 def _maze(t_s: int) -> list[OccupancyMap]:
-    return [load_map(DATA / "maze_starts" / f"t{t_s}" / f"{name}.yaml") for name in KEY]
+    return list(robot_maps(f"maze_starts/t{t_s}"))
 
 
 def _grid_b() -> OccupancyMap:
