@@ -10,9 +10,9 @@ thresholds and no clearly different alignment does nearly as well: neither a
 runner-up of the search nor an explicit rival (the winner slid along the wall
 axes or turned by 90/180/270 deg, refined), which repetitive structure makes.
 A contender that disagrees with A at a clearly higher rate than the winner
-(`verify.clearly_more_disagreement`) is told apart by the maps and does not
-count; one against which the winner disagrees clearly more is promoted to
-winner and judged in turn (once). Last, an alignment under which an obstacle of
+(`verify.clearly_more_disagreement`), or that the look-alike check below
+refuses, is told apart by the maps and does not count; one against which the
+winner disagrees clearly more is promoted to winner and judged in turn (once). Last, an alignment under which an obstacle of
 one map stands in the other's free space, away from its walls, or under which
 several wall features (pilasters, posts) of one map stand in the other's free
 space, is refused (`contradiction`): that is a look-alike place, which the
@@ -337,7 +337,7 @@ def _judge(
         if rot_d > _DISTINCT_ROT_RAD or trans_d > _DISTINCT_TRANS_M:
             if v.rank >= _AMBIGUITY_RATIO * best_v.rank:
                 v = ctx.verifier.check(t)  # a contender: its full counts, for the test below
-                if verify.clearly_more_disagreement(v, best_v, _RIVAL_SIGNIFICANCE):
+                if verify.clearly_more_disagreement(v, best_v, _RIVAL_SIGNIFICANCE) or _look_alike(ctx, v, t):
                     continue  # the maps tell it apart from the winner
                 if v.rank >= _AMBIGUITY_RATIO * best_v.rank:
                     contenders.append((v, t))
@@ -353,7 +353,7 @@ def _judge(
         stronger = _stronger_rival(ctx, best_v, rivals)
         if stronger is not None:
             return _judge(ctx, *stronger, [(best_v, best_t)] + others, may_promote=False)
-    close = [(v, t) for v, t in rivals if _too_close(v, best_v)]
+    close = [(v, t) for v, t in rivals if _too_close(v, best_v) and not _look_alike(ctx, v, t)]
     if close:
         if may_promote:
             promoted = _promote(ctx, best_v, best_t, close, others)
@@ -380,6 +380,21 @@ def _judge(
             f"the other's free space, over {overlap_m2:.0f} m2 of overlap (a look-alike place)"
         )
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
+
+
+def _look_alike(ctx: _Context, v: verify.Verification, t: np.ndarray) -> bool:
+    """Whether the contradiction check refuses `t` (with `v` its verification): an
+    obstacle or several wall features of one map stand in the other's free space.
+
+    Such a contender is a look-alike place that the maps tell apart from the
+    winner, not a symmetry that makes the winner a guess (the winner passes the
+    same check before it is accepted). In the `loop` ring the half-turn alias
+    agrees at the truth's acceptance index, and only its pilasters tell: 12 of
+    them seen through, against 1 at the truth (600 particles, ANN, seed 2, final
+    maps; refused as ambiguous before).
+    """
+    seen = ctx.contradiction.measure(t)
+    return seen.refuses() or seen.refuses_features(v.overlap_cells * ctx.res_m ** 2)
 
 
 def _promote(

@@ -56,6 +56,13 @@ and 3- and 4-robot `loop` runs: 510 placements) 2 false placements remained,
 against 131 on the code before (EXPERIMENTS.md, session 25). Smaller
 clusters are a wall a cell or two off; larger ones are bent walls or another
 robot seen driving by.
+A piece of a straight wall is no feature (`_straight_piece`, session 27): maps
+that SLAM bent a little apart leave one map's long wall two cells inside the
+other's free space for a stretch, and that stretch falls into pieces of a
+feature's size (11 at the truth on the final maps of one thesis-grid run,
+`tests/data/loop_bent`). Such a piece is one cell thick and its own wall
+carries on along its line past both ends; a pilaster's face or a post ends in
+a step or in nothing.
 """
 
 from __future__ import annotations
@@ -82,6 +89,12 @@ FEATURE_MIN_M = 0.25  # 5 cells at 5 cm: a pilaster's face seen through
 FEATURE_MAX_M = 0.6
 MAX_FEATURES = 2
 FEATURE_AREA_M2 = 10.0  # and one or more per this much overlap (bent maps misfit a few on large overlaps)
+# a straight wall piece, not a feature (`_straight_piece`): its cells within this
+# many cells of its line, and at least _CONTINUES_MIN wall cells on that line
+# within _CONTINUES_CELLS cells past each end
+_STRAIGHT_TOL_CELLS = 1.0
+_CONTINUES_CELLS = 4
+_CONTINUES_MIN = 2
 
 
 class _Side:
@@ -169,10 +182,7 @@ class ContradictionCheck:
         ix, iy = ix[inside], iy[inside]
         res = dst.grid.resolution_m
         near = dst.near_clear[iy, ix]
-        features = 0
-        if near.any():
-            sizes = _solid_sizes(ix[near], iy[near]) * res
-            features = int(np.count_nonzero((sizes >= FEATURE_MIN_M - 1e-9) & (sizes <= FEATURE_MAX_M + 1e-9)))
+        features = _wall_features(ix, iy, near, res) if near.any() else 0
         seen_through = dst.clear[iy, ix]
         if not seen_through.any():
             return 0.0, 0.0, features
@@ -182,6 +192,57 @@ class ContradictionCheck:
         joined = np.bincount(labels[hit], minlength=n)[1:]
         solid = _solid_sizes(ix, iy)
         return float(joined.max()) * res, float(solid.max()) * res, features
+
+
+def _wall_features(ix: np.ndarray, iy: np.ndarray, near: np.ndarray, res: float) -> int:
+    """How many wall features of one map (its wall cells (ix, iy) in the other's
+    grid) the other saw through (`near`: the cells in its free space one cell off
+    its walls): solid clusters of `FEATURE_MIN_M` to `FEATURE_MAX_M` of surface,
+    less those that are a piece of a straight wall (`_straight_piece`)."""
+    fx, fy = ix[near], iy[near]
+    mask, hit = _window(fx, fy)
+    n, labels = cv2.connectedComponents(mask, connectivity=8)
+    hy, hx = np.nonzero(hit)
+    hit_labels = labels[hy, hx]
+    sizes = np.bincount(hit_labels, minlength=n) * res
+    candidates = np.flatnonzero((sizes >= FEATURE_MIN_M - 1e-9) & (sizes <= FEATURE_MAX_M + 1e-9))
+    candidates = candidates[candidates > 0]
+    if candidates.size == 0:
+        return 0
+    walls = np.unique(np.stack([ix, iy], axis=1), axis=0).astype(np.float64)
+    # `_window`'s one-cell margin: mask index = cell - min + 1
+    x0, y0 = int(fx.min()) - 1, int(fy.min()) - 1
+    return sum(1 for k in candidates
+               if not _straight_piece(walls, hx[hit_labels == k] + x0, hy[hit_labels == k] + y0))
+
+
+def _straight_piece(walls: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> bool:
+    """Whether the cluster of cells (cx, cy) is a piece of a straight wall: one
+    cell thick along its own line, with wall cells of its map (`walls`, (N, 2)
+    cells) on that line past both of its ends.
+
+    Two maps of one place that SLAM bent a little apart cannot be laid on each
+    other everywhere by one rigid transform: along a long wall, one map's wall
+    runs two cells off the other's for a stretch, in its free space, and that
+    stretch splits into pieces of a feature's size (`loop`, 30 particles, ANN,
+    seed 5, final maps: 11 pieces at the true alignment, the merge refused).
+    A pilaster's face or a post seen through ends in a step (the pilaster's side,
+    the wall behind it) or in nothing.
+    """
+    pts = np.stack([cx, cy], axis=1).astype(np.float64)
+    centre = pts.mean(axis=0)
+    _, vecs = np.linalg.eigh((pts - centre).T @ (pts - centre))
+    along_dir, across_dir = vecs[:, 1], vecs[:, 0]
+    if np.abs((pts - centre) @ across_dir).max() > _STRAIGHT_TOL_CELLS:
+        return False
+    along = (pts - centre) @ along_dir
+    rel = walls - centre
+    w_along, w_across = rel @ along_dir, rel @ across_dir
+    on_line = np.abs(w_across) <= _STRAIGHT_TOL_CELLS
+    lo, hi = along.min(), along.max()
+    before = on_line & (w_along < lo - 0.5) & (w_along >= lo - _CONTINUES_CELLS)
+    after = on_line & (w_along > hi + 0.5) & (w_along <= hi + _CONTINUES_CELLS)
+    return bool(np.count_nonzero(before) >= _CONTINUES_MIN and np.count_nonzero(after) >= _CONTINUES_MIN)
 
 
 def _window(ix: np.ndarray, iy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

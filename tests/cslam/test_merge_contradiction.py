@@ -206,3 +206,69 @@ def test_merge_command_says_why_a_map_stays_unmerged(tmp_path, capsys):
     assert "robot_1: not merged" in out
     assert "nearest: no reliable overlap yet: 6 wall features (pilasters, posts)" in out
     assert "robot_0: merged" in out and out.count("nearest:") == 1
+
+
+def _line(x0: int, x1: int, y: int) -> np.ndarray:
+    """Cells (x, y) of a horizontal run of wall from column x0 to x1 inclusive."""
+    xs = np.arange(x0, x1 + 1)
+    return np.stack([xs, np.full(xs.size, y)], axis=1)
+
+
+@pytest.mark.parametrize(("walls", "straight"), [
+    # the piece's own wall carries on along its line past both ends: a wall of a
+    # bent map two cells off the other's for a stretch
+    ([_line(0, 29, 10)], True),
+    # the wall carries on one cell beside the line (a wall two cells thick)
+    ([_line(0, 9, 11), _line(10, 15, 10), _line(16, 29, 11)], True),
+    # a pilaster's face: the wall it stands on is three cells behind it
+    ([_line(0, 9, 13), _line(10, 15, 10), _line(16, 29, 13)], False),
+    # a pilaster shifted along the wall: its face carries on past one end only
+    ([_line(0, 9, 13), _line(10, 20, 10), _line(21, 29, 13)], False),
+    # a post standing alone
+    ([_line(10, 15, 10)], False),
+])
+def test_a_straight_wall_piece_is_told_from_a_pilasters_face(walls, straight):
+    cells = np.concatenate(walls).astype(np.float64)
+    piece = _line(10, 15, 10)
+    assert contradiction._straight_piece(cells, piece[:, 0], piece[:, 1]) is straight
+
+
+def test_an_l_shaped_cluster_is_no_straight_piece():
+    # a pilaster's face with one side: two cells thick across its line
+    face = np.concatenate([_line(10, 15, 10), [[10, 11], [10, 12]]])
+    cells = np.concatenate([_line(0, 29, 10), face]).astype(np.float64)
+    assert not contradiction._straight_piece(cells, face[:, 0], face[:, 1])
+
+
+def test_bent_maps_of_a_true_merge_show_no_wall_features(monkeypatch):
+    # `cslam run --world loop` final maps (tests/data/README.md, `loop_bent`):
+    # each robot's map is within 2.5 cm of the truth, yet one rigid transform
+    # leaves a stretch of robot_1's west wall two cells inside robot_0's free
+    # space, in 11 pieces of a pilaster's size
+    a, b = robot_maps("loop_bent")
+    res = api.merge_pair(a, b)
+    assert res.accepted, res.reason
+    rot, trans = tf.error(res.transform, LOOP_TRUTH, b.known_centroid())
+    assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
+    assert contradiction.ContradictionCheck(a, b).measure(res.transform).features <= 1
+    # counting every piece, the true merge is refused as a look-alike place
+    monkeypatch.setattr(contradiction, "_CONTINUES_MIN", 10**9)
+    assert contradiction.ContradictionCheck(a, b).measure(res.transform).features >= 10
+    refused = api.merge_pair(a, b)
+    assert not refused.accepted and "wall features" in refused.reason, refused.reason
+
+
+def test_a_rival_with_wall_features_seen_through_is_no_ambiguity(monkeypatch):
+    # `loop_rival` final maps (tests/data/README.md): the ring's half-turn alias
+    # agrees nearly as well as the truth (rank 0.91 of it), but 12 pilasters of
+    # one map stand in the other's free space under it
+    a, b = robot_maps("loop_rival")
+    res = api.merge_pair(a, b)
+    assert res.accepted, res.reason
+    rot, trans = tf.error(res.transform, LOOP_TRUTH, b.known_centroid())
+    assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
+    assert contradiction.ContradictionCheck(a, b).measure(res.transform).features <= 1
+    # taken as a symmetry of the map, the alias makes the winner a guess
+    monkeypatch.setattr(api, "_look_alike", lambda ctx, v, t: False)
+    refused = api.merge_pair(a, b)
+    assert not refused.accepted and "ambiguous" in refused.reason, refused.reason
