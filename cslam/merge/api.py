@@ -74,6 +74,10 @@ _RIVAL_SIGNIFICANCE = 1e-3
 # (BENCHMARKS.md, "The wide search").
 _WIDE_SEARCH: search.SearchConfig | None = search.SearchConfig(peaks_per_rotation=25, max_hypotheses=200)
 _WIDE_MIN_ACCEPTANCE = 0.99
+# a contender the look-alike check refuses does not make the winner ambiguous when
+# it shows this many wall features, and this many times the winner's (`_look_alike`)
+_LOOK_ALIKE_FEATURES = 2 * contradiction.MAX_FEATURES
+_LOOK_ALIKE_FEATURE_RATIO = 4
 
 
 @dataclass
@@ -337,7 +341,7 @@ def _judge(
         if rot_d > _DISTINCT_ROT_RAD or trans_d > _DISTINCT_TRANS_M:
             if v.rank >= _AMBIGUITY_RATIO * best_v.rank:
                 v = ctx.verifier.check(t)  # a contender: its full counts, for the test below
-                if verify.clearly_more_disagreement(v, best_v, _RIVAL_SIGNIFICANCE) or _look_alike(ctx, v, t):
+                if verify.clearly_more_disagreement(v, best_v, _RIVAL_SIGNIFICANCE) or _look_alike(ctx, v, t, best_t):
                     continue  # the maps tell it apart from the winner
                 if v.rank >= _AMBIGUITY_RATIO * best_v.rank:
                     contenders.append((v, t))
@@ -353,7 +357,7 @@ def _judge(
         stronger = _stronger_rival(ctx, best_v, rivals)
         if stronger is not None:
             return _judge(ctx, *stronger, [(best_v, best_t)] + others, may_promote=False)
-    close = [(v, t) for v, t in rivals if _too_close(v, best_v) and not _look_alike(ctx, v, t)]
+    close = [(v, t) for v, t in rivals if _too_close(v, best_v) and not _look_alike(ctx, v, t, best_t)]
     if close:
         if may_promote:
             promoted = _promote(ctx, best_v, best_t, close, others)
@@ -382,19 +386,29 @@ def _judge(
     return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
 
 
-def _look_alike(ctx: _Context, v: verify.Verification, t: np.ndarray) -> bool:
-    """Whether the contradiction check refuses `t` (with `v` its verification): an
-    obstacle or several wall features of one map stand in the other's free space.
+def _look_alike(ctx: _Context, v: verify.Verification, t: np.ndarray, best_t: np.ndarray) -> bool:
+    """Whether the maps tell contender `t` (with `v` its verification) apart from
+    the winner `best_t` as a look-alike place: the contradiction check refuses
+    it, on evidence far stronger than the winner shows (`_LOOK_ALIKE_FEATURES`
+    wall features and `_LOOK_ALIKE_FEATURE_RATIO` times the winner's, or an
+    obstacle of the check's size where the winner shows under half of it).
 
-    Such a contender is a look-alike place that the maps tell apart from the
-    winner, not a symmetry that makes the winner a guess (the winner passes the
-    same check before it is accepted). In the `loop` ring the half-turn alias
-    agrees at the truth's acceptance index, and only its pilasters tell: 12 of
-    them seen through, against 1 at the truth (600 particles, ANN, seed 2, final
-    maps; refused as ambiguous before).
+    Such a contender is no symmetry that makes the winner a guess (the winner
+    passes the same check before it is accepted). In the `loop` ring the
+    half-turn alias agrees at the truth's acceptance index, and only its
+    pilasters tell: 12 of them seen through, against 1 at the truth (600
+    particles, ANN, seed 2, final maps; refused as ambiguous before). Counts
+    this small are not: at a 20 s exchange (600 particles, no ANN, seed 0) two
+    variants of the alias, 1 and 2 features each, are rivals of each other,
+    and dismissing the one with 2 accepted the other.
     """
     seen = ctx.contradiction.measure(t)
-    return seen.refuses() or seen.refuses_features(v.overlap_cells * ctx.res_m ** 2)
+    if seen.refuses():
+        best = ctx.contradiction.measure(best_t)
+        return best.joined_m < 0.5 * contradiction.MAX_CONTRADICTED_M and best.solid_m < 0.5 * contradiction.MAX_SOLID_M
+    if not (seen.refuses_features(v.overlap_cells * ctx.res_m ** 2) and seen.features >= _LOOK_ALIKE_FEATURES):
+        return False
+    return seen.features >= _LOOK_ALIKE_FEATURE_RATIO * ctx.contradiction.measure(best_t).features
 
 
 def _promote(

@@ -269,6 +269,6 @@ def test_a_rival_with_wall_features_seen_through_is_no_ambiguity(monkeypatch):
     assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
     assert contradiction.ContradictionCheck(a, b).measure(res.transform).features <= 1
     # taken as a symmetry of the map, the alias makes the winner a guess
-    monkeypatch.setattr(api, "_look_alike", lambda ctx, v, t: False)
+    monkeypatch.setattr(api, "_look_alike", lambda ctx, v, t, best_t: False)
     refused = api.merge_pair(a, b)
     assert not refused.accepted and "ambiguous" in refused.reason, refused.reason
