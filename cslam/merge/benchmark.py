@@ -72,6 +72,10 @@ class MapPair:
     # RBPF pairs: the alignment the two maps themselves support nearest the truth
     # (each SLAM map is a few cm off the world); None where the maps are exact
     map_b_to_a: np.ndarray | None = None
+    # twin pairs: metres of obstacle surface (cells x resolution) in which the two
+    # look-alike places differ, over the cells both maps know when B is laid on
+    # A's place (`twin_difference_m`); None for other pairs
+    twin_difference_m: float | None = None
 
 
 def make_floor_plan(rng: np.random.Generator, size_m: tuple[float, float] = (24.0, 18.0)) -> FloorPlan:
@@ -475,8 +479,48 @@ def twin_pairs(
             continue
         if Verifier(map_a, map_b).check(true_b_to_a).overlap_cells > 0:
             continue
-        pairs.append(MapPair(len(pairs), map_a, map_b, true_b_to_a, 0.0, "disjoint", source))
+        difference = twin_difference_m(plan, map_a, map_b, frame_b, np.array([shift_x, 0.0]), res)
+        pairs.append(MapPair(len(pairs), map_a, map_b, true_b_to_a, 0.0, "disjoint", source,
+                             twin_difference_m=difference))
     return pairs
+
+
+def twin_difference_m(plan: FloorPlan | RasterPlan, map_a: OccupancyMap, map_b: OccupancyMap,
+                      frame_b: np.ndarray, shift_m: np.ndarray, res: float) -> float:
+    """How much the two maps of a twin pair could tell the places apart: the cells
+    both maps know when B is laid on A's place (each cell p of A's frame, the world's,
+    against p + `shift_m` of B's), counted where the plan holds an obstacle in
+    one place and not in the other, in metres of surface (cells x `res`).
+
+    A false merge of a pair with no difference is one no check on the two maps
+    can refuse: the same walls, seen from the same side, and no furniture in
+    view that moved. Measured on the plan, not the maps: sensor damage is not a
+    difference between the places.
+
+    Args:
+        plan: the pair's plan (both places, `shift_m` apart).
+        map_a: A's map, in the plan's frame.
+        map_b, frame_b: B's map and its frame (world -> B).
+        shift_m: where B's place lies from A's in the plan.
+    """
+    occ, lo = _frame_raster(plan, np.zeros(3), res)
+    iy, ix = np.nonzero(map_a.known())
+    p = map_a.centres_of(np.stack([ix, iy], axis=1))
+    q = p + shift_m
+    bx, by = map_b.cell_of(tf.apply(frame_b, q)).T
+    ny, nx = map_b.shape
+    seen_b = (bx >= 0) & (bx < nx) & (by >= 0) & (by < ny)
+    seen_b[seen_b] = map_b.known()[by[seen_b], bx[seen_b]]
+    p, q = p[seen_b], q[seen_b]
+
+    def occupied(pts: np.ndarray) -> np.ndarray:
+        c = np.floor((pts - lo) / res).astype(np.int64)
+        inside = (c[:, 0] >= 0) & (c[:, 0] < occ.shape[1]) & (c[:, 1] >= 0) & (c[:, 1] < occ.shape[0])
+        out = np.zeros(len(pts), bool)
+        out[inside] = occ[c[inside, 1], c[inside, 0]]
+        return out
+
+    return float(np.count_nonzero(occupied(p) != occupied(q)) * res)
 
 
 def rotate_map(grid: OccupancyMap, yaw: float, about_xy: np.ndarray | None = None) -> tuple[OccupancyMap, np.ndarray]:
@@ -713,11 +757,11 @@ def run_benchmark(pairs: Sequence[MapPair], methods: Iterable[str] = ("ours", "m
             overlaps = pair.kind == "overlap"
             success = bool(overlaps and res.accepted and rot_err <= SUCCESS_ROT_RAD and trans_err <= SUCCESS_TRANS_M)
             false_merge = bool(res.accepted and (not overlaps or rot_err > FALSE_ROT_RAD or trans_err > FALSE_TRANS_M))
-            extra = {}
+            extra = {} if pair.twin_difference_m is None else {"twin_difference_m": pair.twin_difference_m}
             if pair.map_b_to_a is not None:
                 m_rot, m_trans = tf.error(res.transform, pair.map_b_to_a, centroid)
                 s_rot, s_trans = tf.error(pair.map_b_to_a, pair.true_b_to_a, centroid)
-                extra = {
+                extra |= {
                     "map_rot_err_deg": float(np.rad2deg(m_rot)), "map_trans_err_m": m_trans,
                     "map_success": bool(overlaps and res.accepted and m_rot <= SUCCESS_ROT_RAD and m_trans <= SUCCESS_TRANS_M),
                     "slam_rot_err_deg": float(np.rad2deg(s_rot)), "slam_trans_err_m": s_trans,
@@ -779,6 +823,12 @@ def summarize(rows: list[dict], methods: Sequence[str], bins: Sequence[tuple[flo
         s["success_pct_ge30"] = 100.0 * np.mean([r["success"] for r in ge30]) if ge30 else None
         s["false_merge_pct"] = 100.0 * np.mean([r["false_merge"] for r in mine]) if mine else None
         s["false_merges"] = int(sum(r["false_merge"] for r in mine))
+        twins = [r for r in mine if "twin_difference_m" in r]
+        if twins:
+            # how much the look-alike places differ within what both maps saw: a
+            # false merge of twins that hardly differ is one the maps cannot refuse
+            s["twin_difference_m_median"] = float(np.median([r["twin_difference_m"] for r in twins]))
+            s["false_merge_twin_difference_m"] = sorted(r["twin_difference_m"] for r in twins if r["false_merge"])
         ms = np.array([r["ms"] for r in mine]) if mine else np.zeros(1)
         cpu = np.array([r["cpu_ms"] for r in mine]) if mine else np.zeros(1)
         s["ms_per_pair_median"] = float(np.median(ms))

@@ -343,6 +343,32 @@ def test_twin_pairs_are_look_alike_places_that_do_not_overlap():
     assert all(np.array_equal(p.map_b.log_odds, q.map_b.log_odds) for p, q in zip(pairs, again))
 
 
+@pytest.mark.parametrize("block", [True, False])
+def test_twin_difference_counts_what_both_maps_saw_differ(block):
+    # two 2 x 2 m copies of one room side by side; the left one may hold a
+    # 0.2 x 0.2 m block (16 cells); each map knows all of its own copy
+    res = 0.05
+    occ = np.zeros((40, 80), bool)
+    occ[[0, -1], :] = True
+    occ[:, [0, 39, 40, 79]] = True
+    if block:
+        occ[18:22, 18:22] = True
+    plan = bm.RasterPlan(occ, res, "twins")
+    map_a = OccupancyMap(np.full((40, 40), -2.0, np.float32), res, (0.0, 0.0))
+    map_b = OccupancyMap(np.full((40, 40), -2.0, np.float32), res, (2.0, 0.0))
+    got = bm.twin_difference_m(plan, map_a, map_b, np.zeros(3), np.array([2.0, 0.0]), res)
+    assert got == pytest.approx(16 * res if block else 0.0)
+    # cells only one map knows are no evidence
+    map_b.log_odds[15:25, 15:25] = 0.0
+    assert bm.twin_difference_m(plan, map_a, map_b, np.zeros(3), np.array([2.0, 0.0]), res) == 0.0
+
+
+def test_twin_pairs_report_how_much_the_places_differ():
+    pairs = bm.twin_pairs(4, 0, office_fraction=0.0)
+    assert all(p.twin_difference_m is not None and p.twin_difference_m > 0.0 for p in pairs)
+    assert all(p.twin_difference_m is None for p in bm.generate_pairs(2, 0))
+
+
 def test_twin_plan_copies_the_walls_and_moves_the_furniture():
     plan = bm.make_twin_plan(np.random.default_rng(3))
     w = plan.size_m[0] / 2
