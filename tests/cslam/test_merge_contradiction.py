@@ -240,17 +240,24 @@ def test_an_l_shaped_cluster_is_no_straight_piece():
     assert not contradiction._straight_piece(cells, face[:, 0], face[:, 1])
 
 
-def test_bent_maps_of_a_true_merge_show_no_wall_features(monkeypatch):
-    # `cslam run --world loop` final maps (tests/data/README.md, `loop_bent`):
-    # each robot's map is within 2.5 cm of the truth, yet one rigid transform
-    # leaves a stretch of robot_1's west wall two cells inside robot_0's free
-    # space, in 11 pieces of a pilaster's size
-    a, b = robot_maps("loop_bent")
+def _merged_near_the_truth(folder: str):
+    """(map A, map B, result) of a `loop` pair in tests/data that merges within
+    1 deg and 5 cm of the truth, with at most one wall feature seen through."""
+    a, b = robot_maps(folder)
     res = api.merge_pair(a, b)
     assert res.accepted, res.reason
     rot, trans = tf.error(res.transform, LOOP_TRUTH, b.known_centroid())
     assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
     assert contradiction.ContradictionCheck(a, b).measure(res.transform).features <= 1
+    return a, b, res
+
+
+def test_bent_maps_of_a_true_merge_show_no_wall_features(monkeypatch):
+    # `cslam run --world loop` final maps (tests/data/README.md, `loop_bent`):
+    # each robot's map is within 2.5 cm of the truth, yet one rigid transform
+    # leaves a stretch of robot_1's west wall two cells inside robot_0's free
+    # space, in 11 pieces of a pilaster's size
+    a, b, res = _merged_near_the_truth("loop_bent")
     # counting every piece, the true merge is refused as a look-alike place
     monkeypatch.setattr(contradiction, "_CONTINUES_MIN", 10**9)
     assert contradiction.ContradictionCheck(a, b).measure(res.transform).features >= 10
@@ -262,12 +269,7 @@ def test_a_rival_with_wall_features_seen_through_is_no_ambiguity(monkeypatch):
     # `loop_rival` final maps (tests/data/README.md): the ring's half-turn alias
     # agrees nearly as well as the truth (rank 0.91 of it), but 12 pilasters of
     # one map stand in the other's free space under it
-    a, b = robot_maps("loop_rival")
-    res = api.merge_pair(a, b)
-    assert res.accepted, res.reason
-    rot, trans = tf.error(res.transform, LOOP_TRUTH, b.known_centroid())
-    assert np.rad2deg(rot) <= 1.0 and trans <= 0.05
-    assert contradiction.ContradictionCheck(a, b).measure(res.transform).features <= 1
+    a, b = _merged_near_the_truth("loop_rival")[:2]
     # taken as a symmetry of the map, the alias makes the winner a guess
     monkeypatch.setattr(api, "_look_alike", lambda ctx, v, t, best_t: False)
     refused = api.merge_pair(a, b)
