@@ -11,8 +11,10 @@ runner-up of the search nor an explicit rival (the winner slid along the wall
 axes or turned by 90/180/270 deg, refined), which repetitive structure makes.
 A contender that disagrees with A at a clearly higher rate than the winner
 (`verify.clearly_more_disagreement`), or that the look-alike check below
-refuses, is told apart by the maps and does not count; one against which the
-winner disagrees clearly more is promoted to winner and judged in turn (once). Last, an alignment under which an obstacle of
+refuses on far stronger evidence than the winner's (`_look_alike`), is told
+apart by the maps and does not count; one against which the winner disagrees
+clearly more is promoted to winner and judged in turn (once). Last, an
+alignment under which an obstacle of
 one map stands in the other's free space, away from its walls, or under which
 several wall features (pilasters, posts) of one map stand in the other's free
 space, is refused (`contradiction`): that is a look-alike place, which the
