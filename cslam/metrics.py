@@ -72,7 +72,9 @@ def _distance_field(occ: np.ndarray, resolution_m: float) -> np.ndarray:
     return ndimage.distance_transform_edt(~occ) * resolution_m
 
 
-def _lookup(field: np.ndarray, origin_xy, res: float, pts: np.ndarray, outside: float) -> np.ndarray:
+def grid_lookup(field: np.ndarray, origin_xy, res: float, pts: np.ndarray, outside: float) -> np.ndarray:
+    """Values of a grid `field` (origin `origin_xy`, cell size `res`) at world points
+    `pts` [K, 2], as float64; `outside` for points off the grid."""
     ix = np.floor((pts[:, 0] - origin_xy[0]) / res).astype(np.int64)
     iy = np.floor((pts[:, 1] - origin_xy[1]) / res).astype(np.int64)
     inside = (ix >= 0) & (iy >= 0) & (ix < field.shape[1]) & (iy < field.shape[0])
@@ -121,7 +123,7 @@ def map_error(
     out: dict[str, float] = {"n_occupied_cells": int(len(occ_pts_map))}
     if len(occ_pts_map):
         pts_world = transform_points(pose, occ_pts_map)
-        d_acc = _lookup(truth_field, truth_origin_xy, truth_resolution_m, pts_world, np.inf)
+        d_acc = grid_lookup(truth_field, truth_origin_xy, truth_resolution_m, pts_world, np.inf)
         # Cells outside the truth raster are far from every wall by construction.
         finite_max = float(np.nanmax(truth_field[np.isfinite(truth_field)])) if np.isfinite(truth_field).any() else np.inf
         d_acc = np.where(np.isfinite(d_acc), d_acc, finite_max)
@@ -136,11 +138,11 @@ def map_error(
     wall_world = (np.stack([ix, iy], axis=1) + 0.5) * truth_resolution_m + np.asarray(truth_origin_xy)
     wall_map = transform_points(inverse(pose), wall_world)
     est_field = _distance_field(est.occupied(), est.resolution_m)
-    d_comp = _lookup(est_field, est.origin_xy, est.resolution_m, wall_map, np.inf)
+    d_comp = grid_lookup(est_field, est.origin_xy, est.resolution_m, wall_map, np.inf)
     # "Seen" walls: those inside the estimated map's known area (dilated by one cell,
     # since walls are often just beyond the last free cell).
     known = ndimage.binary_dilation(est.known(), iterations=2)
-    seen = _lookup(known.astype(np.float64), est.origin_xy, est.resolution_m, wall_map, 0.0) > 0.5
+    seen = grid_lookup(known.astype(np.float64), est.origin_xy, est.resolution_m, wall_map, 0.0) > 0.5
     if np.isfinite(d_comp).any():
         out.update(_stats(d_comp[seen], "map_completeness"))
         all_stats = _stats(d_comp, "map_completeness_all")

@@ -39,7 +39,7 @@ from cslam.errors import InputError
 from cslam.maps import OccupancyMap
 from cslam.merge import transform as tf
 from cslam.merge.verify import Verifier
-from cslam.metrics import FALSE_MERGE_ROT_DEG, FALSE_MERGE_TRANS_M
+from cslam.metrics import FALSE_MERGE_ROT_DEG, FALSE_MERGE_TRANS_M, grid_lookup
 
 SUCCESS_ROT_RAD = np.deg2rad(1.0)
 SUCCESS_TRANS_M = 0.05
@@ -311,8 +311,10 @@ def _frame_raster(plan: FloorPlan | RasterPlan, world_to_frame: np.ndarray, res:
     return draw_plan(plan, world_to_frame, lo, shape, res), lo
 
 
-def _robot_map(plan: FloorPlan | RasterPlan, world_to_frame: np.ndarray, centre_w: np.ndarray, radius: float, res: float, rng: np.random.Generator, damage: bool, max_range_m: float = 4.0) -> OccupancyMap:
-    occ, lo = _frame_raster(plan, world_to_frame, res)
+def _robot_map(plan: FloorPlan | RasterPlan, world_to_frame: np.ndarray, centre_w: np.ndarray, radius: float, res: float, rng: np.random.Generator, damage: bool, max_range_m: float = 4.0,
+               raster: tuple[np.ndarray, np.ndarray] | None = None) -> OccupancyMap:
+    """`raster`: the plan's `_frame_raster` for `world_to_frame`, when the caller has it."""
+    occ, lo = raster if raster is not None else _frame_raster(plan, world_to_frame, res)
     centre = tf.apply(world_to_frame, centre_w)
     w, h = plan.size_m
     frame_to_world = tf.invert(world_to_frame)
@@ -473,20 +475,22 @@ def twin_pairs(
         cb = ca + [shift_x, 0.0] + rng.uniform(-0.5, 0.5, size=2)
         frame_b = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0, 2 * np.pi)])  # world -> B
         true_b_to_a = tf.invert(frame_b)
-        map_a = _robot_map(plan, np.zeros(3), ca, radius, res, rng, damage, range_m)
+        plan_raster = _frame_raster(plan, np.zeros(3), res)  # A's frame is the plan's
+        map_a = _robot_map(plan, np.zeros(3), ca, radius, res, rng, damage, range_m, raster=plan_raster)
         map_b = _robot_map(plan, frame_b, cb, radius, res, rng, damage, range_m)
         if map_a.known().sum() < 500 or map_b.known().sum() < 500:
             continue
         if Verifier(map_a, map_b).check(true_b_to_a).overlap_cells > 0:
             continue
-        difference = twin_difference_m(plan, map_a, map_b, frame_b, np.array([shift_x, 0.0]), res)
+        difference = twin_difference_m(plan, map_a, map_b, frame_b, np.array([shift_x, 0.0]), res, raster=plan_raster)
         pairs.append(MapPair(len(pairs), map_a, map_b, true_b_to_a, 0.0, "disjoint", source,
                              twin_difference_m=difference))
     return pairs
 
 
 def twin_difference_m(plan: FloorPlan | RasterPlan, map_a: OccupancyMap, map_b: OccupancyMap,
-                      frame_b: np.ndarray, shift_m: np.ndarray, res: float) -> float:
+                      frame_b: np.ndarray, shift_m: np.ndarray, res: float,
+                      raster: tuple[np.ndarray, np.ndarray] | None = None) -> float:
     """How much the two maps of a twin pair could tell the places apart: the cells
     both maps know when B is laid on A's place (each cell p of A's frame, the world's,
     against p + `shift_m` of B's), counted where the plan holds an obstacle in
@@ -502,23 +506,16 @@ def twin_difference_m(plan: FloorPlan | RasterPlan, map_a: OccupancyMap, map_b: 
         map_a: A's map, in the plan's frame.
         map_b, frame_b: B's map and its frame (world -> B).
         shift_m: where B's place lies from A's in the plan.
+        raster: the plan's `_frame_raster` in its own frame, when the caller has it.
     """
-    occ, lo = _frame_raster(plan, np.zeros(3), res)
-    iy, ix = np.nonzero(map_a.known())
-    p = map_a.centres_of(np.stack([ix, iy], axis=1))
+    occ, lo = raster if raster is not None else _frame_raster(plan, np.zeros(3), res)
+    p = map_a.mask_centres(map_a.known())
     q = p + shift_m
-    bx, by = map_b.cell_of(tf.apply(frame_b, q)).T
-    ny, nx = map_b.shape
-    seen_b = (bx >= 0) & (bx < nx) & (by >= 0) & (by < ny)
-    seen_b[seen_b] = map_b.known()[by[seen_b], bx[seen_b]]
+    seen_b = grid_lookup(map_b.known(), map_b.origin_xy, map_b.resolution_m, tf.apply(frame_b, q), 0.0) > 0.5
     p, q = p[seen_b], q[seen_b]
 
     def occupied(pts: np.ndarray) -> np.ndarray:
-        c = np.floor((pts - lo) / res).astype(np.int64)
-        inside = (c[:, 0] >= 0) & (c[:, 0] < occ.shape[1]) & (c[:, 1] >= 0) & (c[:, 1] < occ.shape[0])
-        out = np.zeros(len(pts), bool)
-        out[inside] = occ[c[inside, 1], c[inside, 0]]
-        return out
+        return grid_lookup(occ, lo, res, pts, 0.0) > 0.5
 
     return float(np.count_nonzero(occupied(p) != occupied(q)) * res)
 
