@@ -157,6 +157,8 @@ class ContradictionCheck:
         self._masks = masks if masks is not None else (None, None)
         self._sides: tuple[_Side, _Side] | None = None
         self._far_m, self._edge_m = float(far_m), float(edge_m)
+        # by transform: a merge asks again for the winner's while judging its rivals
+        self._measured: dict[bytes, Contradicted] = {}
 
     def measure(self, t: np.ndarray) -> Contradicted:
         """The largest obstacle of either map lying in the other's clear free
@@ -167,9 +169,11 @@ class ContradictionCheck:
                            _Side(self._grids[1], self._far_m, self._edge_m, self._masks[1]))
         a, b = self._sides
         t = np.asarray(t, dtype=np.float64)
-        t_inv = tf.invert(t)
-        (j1, s1, f1), (j2, s2, f2) = self._one_way(b, a, t), self._one_way(a, b, t_inv)
-        return Contradicted(max(j1, j2), max(s1, s2), f1 + f2)
+        key = t.tobytes()
+        if key not in self._measured:
+            (j1, s1, f1), (j2, s2, f2) = self._one_way(b, a, t), self._one_way(a, b, tf.invert(t))
+            self._measured[key] = Contradicted(max(j1, j2), max(s1, s2), f1 + f2)
+        return self._measured[key]
 
     def _one_way(self, src: _Side, dst: _Side, t: np.ndarray) -> tuple[float, float, int]:
         """Largest cluster (joined, solid) of `src`'s walls moved by `t` into `dst`'s
@@ -212,8 +216,11 @@ def _wall_features(ix: np.ndarray, iy: np.ndarray, near: np.ndarray, res: float)
     walls = np.unique(np.stack([ix, iy], axis=1), axis=0).astype(np.float64)
     # `_window`'s one-cell margin: mask index = cell - min + 1
     x0, y0 = int(fx.min()) - 1, int(fy.min()) - 1
-    return sum(1 for k in candidates
-               if not _straight_piece(walls, hx[hit_labels == k] + x0, hy[hit_labels == k] + y0))
+    count = 0
+    for k in candidates:
+        mine = hit_labels == k
+        count += not _straight_piece(walls, hx[mine] + x0, hy[mine] + y0)
+    return count
 
 
 def _straight_piece(walls: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> bool:
