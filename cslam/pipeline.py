@@ -139,7 +139,9 @@ def merge_exchange(maps: list, names: list[str], confirmation: PairConfirmation,
     last one refused, with the truth's acceptance index 0.9997 on the final
     maps and none of its 12 hypotheses near it). An alignment a pair shows
     for the first time is held until the next exchange accepts it again
-    (`merge.confirm`).
+    (`merge.confirm`); one fused before is kept at a slightly lower
+    acceptance index (`merge.api.KEEP_MIN_ACCEPTANCE`), as maps bend a
+    little while they grow.
 
     Args:
         maps, names: the robots' maps at this exchange and their names, in the
@@ -156,17 +158,19 @@ def merge_exchange(maps: list, names: list[str], confirmation: PairConfirmation,
     """
     from cslam.merge.api import merge_maps
 
-    priors = {}
+    priors, kept = {}, {}
     for i, a in enumerate(names):
         for j, b in enumerate(names[i + 1:], start=i + 1):
             if tried := confirmation.priors((a, b)):
                 priors[(i, j)] = np.array(tried)
+            if (a, b) in confirmation.fused:
+                kept[(i, j)] = confirmation.fused[(a, b)]
 
     def review(i: int, j: int, pair, grid_b):
         return confirmation.review((names[i], names[j]), pair, grid_b)
 
     return merge_maps(maps, names, method=method, rng=np.random.default_rng(seed + 7 + index),
-                      prior_pairs=priors, review=review)
+                      prior_pairs=priors, review=review, kept_pairs=kept)
 
 
 def get_worker(name: str, spec: ScanSpec, slam_config, seed: int, kind: str, threads: int | None = None):

@@ -80,6 +80,15 @@ _WIDE_MIN_ACCEPTANCE = 0.99
 # it shows this many wall features, and this many times the winner's (`_look_alike`)
 _LOOK_ALIKE_FEATURES = 2 * contradiction.MAX_FEATURES
 _LOOK_ALIKE_FEATURE_RATIO = 4
+# Hysteresis for an alignment a run has fused at earlier exchanges (`kept_hypotheses`):
+# a winner this near it needs only this acceptance index; every other test is the
+# same. As a 600-particle filter's map bends after the loop, the truth's index on
+# the grown maps sinks to 0.968-0.978 (loop, ANN, seed 4: fused at 70 and 80 s,
+# then refused at every exchange to the end); a look-alike place is refused by
+# the rivals and the contradiction check, not by its index (0.99 and more here).
+KEEP_MIN_ACCEPTANCE = 0.96
+_KEEP_SHIFT_M = 0.25  # the false-merge bound: within it, the same alignment
+_KEEP_TURN_RAD = np.deg2rad(5.0)
 
 
 @dataclass
@@ -96,6 +105,9 @@ class PairResult:
     wall_agree_cells: int = 0
     # metres of agreeing wall behind the worst-constrained direction (`verify.Verification`)
     wall_information_m: float = 0.0
+    # accepted only by the lower index near an alignment fused before (`merge_pair`'s
+    # `kept_hypotheses`): it keeps that merge, it does not move it
+    kept: bool = False
 
     @property
     def dx(self) -> float:
@@ -155,6 +167,7 @@ def merge_pair(
     *,
     feature_kinds: Sequence[str] = ("orb",),
     prior_hypotheses: Sequence[np.ndarray] = (),
+    kept_hypotheses: Sequence[np.ndarray] = (),
 ) -> PairResult:
     """Estimate the transform of B into A's frame, without a known start pose.
 
@@ -169,6 +182,12 @@ def merge_pair(
             ranked, refined and judged as the search's own: a prior is never
             accepted on the strength of having been accepted before. The
             m-explore method ignores them.
+        kept_hypotheses: alignments this pair has already fused (a run's
+            exchanges, `merge.confirm`), tried as priors too. A winner within
+            0.25 m and 5 deg of one needs acceptance index
+            `KEEP_MIN_ACCEPTANCE` instead of `verify.MIN_ACCEPTANCE` (a
+            hysteresis: maps that bend as they grow keep a merge made on
+            them); every other test is the same.
 
     Returns:
         The PairResult; `accepted` False with reason "no reliable overlap yet"
@@ -182,7 +201,9 @@ def merge_pair(
         raise InputError(f"merge: --method must be one of {METHODS}, got {method!r}")
     _check_map(grid_a, "map A")
     _check_map(grid_b, "map B")
+    kept = [np.asarray(t, dtype=np.float64).reshape(-1) for t in kept_hypotheses]
     priors = [np.asarray(t, dtype=np.float64).reshape(-1) for t in prior_hypotheses]
+    priors += [k for k in kept if not any(np.array_equal(k, t) for t in priors)]
     for t in priors:
         if t.shape != (3,) or not np.isfinite(t).all():
             raise InputError(f"merge: a prior hypothesis must be 3 finite numbers (dx, dy, dyaw), got {t!r}")
@@ -236,6 +257,7 @@ def merge_pair(
         res_m=grid_a.resolution_m,
         searched=[t for _, t in scored],
         contradiction=contradiction.ContradictionCheck(grid_a, grid_b, masks=masks),
+        kept=kept,
     )
     refined, started = [], []
     for v0, t in scored[:_REFINE_TOP]:
@@ -291,6 +313,17 @@ class _Context:
     # full refinements by starting transform: a rival tried as a stronger one
     # may be promoted next, and refining it again would give the same result
     refined_as_winner: dict[bytes, tuple[verify.Verification, np.ndarray]] = field(default_factory=dict)
+    # alignments fused at earlier exchanges (`merge_pair`'s `kept_hypotheses`)
+    kept: list[np.ndarray] = field(default_factory=list)
+
+    def min_acceptance(self, t: np.ndarray) -> float:
+        """The acceptance index a winner at `t` needs: lower near a kept alignment."""
+        centroid = self.occ_pts_b.mean(axis=0)
+        for k in self.kept:
+            turn, shift = tf.error(t, k, centroid)
+            if turn <= _KEEP_TURN_RAD and shift <= _KEEP_SHIFT_M:
+                return KEEP_MIN_ACCEPTANCE
+        return verify.MIN_ACCEPTANCE
 
 
 def _polish(ctx: _Context, v: verify.Verification, t: np.ndarray) -> tuple[verify.Verification, np.ndarray]:
@@ -330,7 +363,8 @@ def _judge(
 
     if best_v.contact_only:
         return reject(f"{NO_OVERLAP}: the best hypothesis only touches A's walls from behind (no shared free space)")
-    if not best_v.passes():
+    min_acceptance = ctx.min_acceptance(best_t)
+    if not best_v.passes(min_acceptance=min_acceptance):
         return reject(
             f"{NO_OVERLAP}: best hypothesis has acceptance index {best_v.acceptance_index:.2f}, "
             f"{best_v.overlap_cells} overlapping cells, {best_v.wall_agree_cells} agreeing wall cells, "
@@ -385,7 +419,12 @@ def _judge(
             f"{NO_OVERLAP}: {seen.features} wall features (pilasters, posts) of one map stand in "
             f"the other's free space, over {overlap_m2:.0f} m2 of overlap (a look-alike place)"
         )
-    return PairResult(best_t, conf, best_v.acceptance_index, True, "accepted", best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m)
+    kept = best_v.acceptance_index < verify.MIN_ACCEPTANCE
+    reason = "accepted"
+    if kept:
+        reason = (f"accepted: kept, near an alignment fused before, at acceptance index "
+                  f"{best_v.acceptance_index:.3f} (>= {min_acceptance} for a kept one)")
+    return PairResult(best_t, conf, best_v.acceptance_index, True, reason, best_v.overlap_cells, wall_agree_cells=best_v.wall_agree_cells, wall_information_m=best_v.wall_information_m, kept=kept)
 
 
 def _look_alike(ctx: _Context, v: verify.Verification, t: np.ndarray, best_t: np.ndarray) -> bool:
@@ -566,6 +605,7 @@ def merge_maps(
     rng: np.random.Generator | None = None,
     prior_pairs: Mapping[tuple[int, int], np.ndarray] | None = None,
     review: Callable[[int, int, PairResult, OccupancyMap], PairResult] | None = None,
+    kept_pairs: Mapping[tuple[int, int], np.ndarray] | None = None,
 ) -> MergeResult:
     """Merge N maps into the reference map's frame.
 
@@ -584,6 +624,9 @@ def merge_maps(
             before the global alignment, which uses what it returns (a run's
             exchanges hold an alignment until a later one confirms it,
             `merge.confirm`); `pairs` in the result holds what it returned.
+        kept_pairs: {(i, j): transform or [K, 3] transforms} the pair has
+            already fused, as `merge_pair`'s `kept_hypotheses` (a lower
+            acceptance index near them).
 
     Raises:
         InputError: fewer than one map, a bad reference, names of the wrong
@@ -605,15 +648,22 @@ def merge_maps(
     res = grids[reference].resolution_m
     grids = [resample(g, res) for g in grids]
     prior_pairs = dict(prior_pairs or {})
-    for key in prior_pairs:
+    kept_pairs = dict(kept_pairs or {})
+    for key in [*prior_pairs, *kept_pairs]:
         if not (isinstance(key, tuple) and len(key) == 2 and 0 <= key[0] < key[1] < n):
             raise InputError(f"merge: prior for pair {key!r}: need (i, j) with 0 <= i < j < {n}")
+
+    def transforms_of(given_pairs, key) -> list[np.ndarray]:
+        given = np.asarray(given_pairs.get(key, np.empty((0, 3))), dtype=np.float64)
+        return list(given) if given.ndim == 2 else [given]  # merge_pair checks each is 3 numbers
+
     pairs: dict[tuple[int, int], PairResult] = {}
     for i in range(n):
         for j in range(i + 1, n):
-            given = np.asarray(prior_pairs.get((i, j), np.empty((0, 3))), dtype=np.float64)
-            prior = list(given) if given.ndim == 2 else [given]  # merge_pair checks each is 3 numbers
-            pair = merge_pair(grids[i], grids[j], method=method, rng=rng, prior_hypotheses=prior)  # m-explore ignores priors
+            # m-explore ignores priors
+            pair = merge_pair(grids[i], grids[j], method=method, rng=rng,
+                              prior_hypotheses=transforms_of(prior_pairs, (i, j)),
+                              kept_hypotheses=transforms_of(kept_pairs, (i, j)))
             pairs[(i, j)] = review(i, j, pair, grids[j]) if review is not None else pair
     centroids = [g.known_centroid() for g in grids]
     to_ref, parent_edge, inconsistent = multi.spanning_alignment(n, pairs, reference, centroids)

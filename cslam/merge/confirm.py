@@ -11,8 +11,11 @@ map exchange accepts for the first time is held, not fused, and is tried again
 accepted it (`ConfirmConfig.exchanges`), the later one within `max_shift_m` and
 `max_turn_deg` of the earlier. An alignment once fused is fused again whenever
 an exchange accepts it near where it was; a pair accepted elsewhere starts
-over. The maps never go back into a robot's SLAM, so holding a merge costs
-only its delay.
+over. An exchange may accept a fused alignment at a lower acceptance index
+(`merge.api.KEEP_MIN_ACCEPTANCE`, as a map that bends while it grows agrees a
+little less); such a "kept" result is fused but does not replace the
+alignment it kept. The maps never go back into a robot's SLAM, so holding a
+merge costs only its delay.
 """
 
 from __future__ import annotations
@@ -92,6 +95,11 @@ class PairConfirmation:
         """
         if not pair.accepted:
             self.held.pop(key, None)  # confirmation needs consecutive exchanges
+            return pair
+        if pair.kept:
+            # accepted at the lower index near the fused alignment, which it keeps
+            # but does not move: the hysteresis stays anchored to a full acceptance
+            self.held.pop(key, None)
             return pair
         t = np.asarray(pair.transform, dtype=np.float64)
         centre = np.asarray(grid_b.known_centroid(), dtype=np.float64)
