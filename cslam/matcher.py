@@ -66,6 +66,15 @@ distances its scoring stored (no second window search: 0.94-0.96 of the time on
 LDS scans; BENCHMARKS.md, session 16). None of these
 changes the climb's path; the window sums may differ from the cell-by-cell code
 in the last bit (the compiler's fastmath reassociation), not its outcome.
+A climb keeps each beam's window hits (the mean hits of its usable cells) from
+the last time it searched that beam's window, keyed by the end point's cell and
+free-cell offset, and searches again only when they change (`_cached_d2`): the
+map is read-only during a climb, so the hits are the same, and at the finer
+step sizes most candidates leave most beams in their cells. Every window search
+writes its hits to memory first (`_window_hits`, then `_nearest_d2`), cached or
+not, so the distances are the same bits either way (0.80-0.93 of the CPU time
+of a `slam-log` run on simulated LDS logs, identical trajectories and maps;
+BENCHMARKS.md, session 28).
 Optionally (`climb_lskip` > 0) the climb scores only every (climb_lskip + 1)-th
 beam and the optimum is then scored on the full scan (optionally polished there,
 `climb_full_levels`): about 4x faster, but on aces it made the filter less robust
@@ -96,25 +105,18 @@ FLOOR_SHIFT_I = 1048576
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy):
-    """Squared distance from (phx, phy) to the mean hit of cell (iy, ix) of tile k (fast-path arithmetic)."""
-    uk, uy, ux = np.uint64(k), np.uint64(iy), np.uint64(ix)
-    ih = 1.0 / pool[uk, HITS, uy, ux]
-    mx = bx + ix * res + pool[uk, SUMX, uy, ux] * ih
-    my = by + iy * res + pool[uk, SUMY, uy, ux] * ih
-    return (phx - mx) * (phx - mx) + (phy - my) * (phy - my)
-
-
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask):
-    """Squared distance from (phx, phy) to the nearest usable mean hit near cell (ihx, ihy); 1e30 if none.
+def _window_hits(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, kernel, free_mask, pts):
+    """The usable mean hits near cell (ihx, ihy): those of the occupied cells of the
+    (2 kernel + 1)^2 window whose neighbour one free step back along the beam
+    (offset (ifx, ify)) does not block it, written to `pts` as (x, y) rows; returns
+    how many.
 
     `free_mask`: -1 applies the free-cell test, 0 skips it (a mask, not a branch, in the
-    fast path: the default's instruction stream stays as it was).
+    fast path).
     """
     mask = (1 << shift) - 1
     tile = mask + 1
-    best = 1e30
+    n = 0
     lx = ihx & mask
     ly = ihy & mask
     # The window, shifted by the free-cell offset, must lie in the cell's tile.
@@ -127,19 +129,18 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
         # Fast path (most beams): window and free neighbours inside one tile, one table lookup.
         k = table[np.uint64(ihy >> shift), np.uint64(ihx >> shift)]
         if k < 0:
-            return best
-        bx = ox + (ihx - lx + 0.5) * res  # centre of the tile's cell (0, 0)
+            return 0
+        bx = ox + (ihx - lx + 0.5) * res
         by = oy + (ihy - ly + 0.5) * res
         w = x_lo >> 6
+        uk = np.uint64(k)
         if (x_hi >> 6) == w:
-            # Which window cells are usable (occupied, and not blocked one free step
-            # back) comes from bit words that stay in L1, instead of loading the counts
-            # of every cell and its neighbour (the profile's main cost); only usable
-            # cells are visited, lowest bit first.
+            # Which window cells are usable comes from bit words that stay in L1,
+            # instead of loading the counts of every cell and its neighbour (the
+            # profile's main cost); only usable cells are visited, lowest bit first.
             x0 = lx - kernel
             sh = x0 - (w << 6)
             width_mask = (np.int64(1) << (2 * kernel + 1)) - 1
-            uk = np.uint64(k)
             uw = np.uint64(w)
             for iy in range(ly - kernel, ly + kernel + 1):
                 blk = (bits[uk, np.uint64(iy + ify), BLK, uw] >> (sh + ifx)) & free_mask
@@ -147,10 +148,12 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 while use != 0:
                     ix = x0 + trailing_zeros(use)
                     use &= use - 1
-                    d2 = _mean_hit_d2(pool, k, iy, ix, bx, by, res, phx, phy)
-                    if d2 < best:
-                        best = d2
-            return best
+                    uy, ux = np.uint64(iy), np.uint64(ix)
+                    ih = 1.0 / pool[uk, HITS, uy, ux]
+                    pts[n, 0] = bx + ix * res + pool[uk, SUMX, uy, ux] * ih
+                    pts[n, 1] = by + iy * res + pool[uk, SUMY, uy, ux] * ih
+                    n += 1
+            return n
         # Window across a word of the bits (tiles over 64 cells only): cell by cell.
         for iy in range(ly - kernel, ly + kernel + 1):
             for ix in range(lx - kernel, lx + kernel + 1):
@@ -163,12 +166,10 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                     if fv > 0.0 and pool[k, HITS, iy + ify, ix + ifx] >= FULLNESS * fv:
                         continue
                 ih = 1.0 / h
-                mx = bx + ix * res + pool[k, SUMX, iy, ix] * ih
-                my = by + iy * res + pool[k, SUMY, iy, ix] * ih
-                d2 = (phx - mx) * (phx - mx) + (phy - my) * (phy - my)
-                if d2 < best:
-                    best = d2
-        return best
+                pts[n, 0] = bx + ix * res + pool[k, SUMX, iy, ix] * ih
+                pts[n, 1] = by + iy * res + pool[k, SUMY, iy, ix] * ih
+                n += 1
+        return n
     nty = table.shape[0]
     ntx = table.shape[1]
     for kx in range(-kernel, kernel + 1):
@@ -184,8 +185,6 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 continue
             iy = cy & mask
             ix = cx & mask
-            # The cell's bits hold the counts' tests (`grid._set_bits`): occupied, and
-            # blocks a beam; one word in L1 instead of two counts.
             if (bits[k, iy, OCC, ix >> 6] >> (ix & 63)) & 1 == 0:
                 continue
             fx = cx + ifx
@@ -196,12 +195,54 @@ def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy
                 if (bits[kf, fy & mask, BLK, fix >> 6] >> (fix & 63)) & 1 != 0:
                     continue
             h = pool[k, HITS, iy, ix]
-            mx = ox + (cx + 0.5) * res + pool[k, SUMX, iy, ix] / h
-            my = oy + (cy + 0.5) * res + pool[k, SUMY, iy, ix] / h
-            d2 = (phx - mx) ** 2 + (phy - my) ** 2
-            if d2 < best:
-                best = d2
+            pts[n, 0] = ox + (cx + 0.5) * res + pool[k, SUMX, iy, ix] / h
+            pts[n, 1] = oy + (cy + 0.5) * res + pool[k, SUMY, iy, ix] / h
+            n += 1
+    return n
+
+
+@njit(cache=True)
+def _window_scratch(kernel):
+    """Room for one window's mean hits (`_window_hits`)."""
+    return np.empty(((2 * kernel + 1) ** 2, 2))
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _nearest_d2(pts, n, phx, phy):
+    """Squared distance from (phx, phy) to the nearest of the first n points of `pts`; 1e30 if none."""
+    best = 1e30
+    for j in range(n):
+        dx = phx - pts[j, 0]
+        dy = phy - pts[j, 1]
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best = d2
     return best
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask, pts):
+    """Squared distance from (phx, phy) to the nearest usable mean hit near cell (ihx, ihy); 1e30 if none.
+
+    `pts`: scratch for the window's mean hits, (2 kernel + 1)^2 rows of (x, y).
+    """
+    n = _window_hits(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, kernel, free_mask, pts)
+    return _nearest_d2(pts, n, phx, phy)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _cached_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask,
+               b, ckey, cpts, cn):
+    """`_best_d2` for beam `b` of a climb, from the mean hits its window held when the
+    beam last fell on this cell and free-cell offset (the map does not change during a
+    climb, so they are the same); the window is searched only on a change."""
+    if not (ckey[b, 0] == ihx and ckey[b, 1] == ihy and ckey[b, 2] == ifx and ckey[b, 3] == ify):
+        cn[b] = _window_hits(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, kernel, free_mask, cpts[b])
+        ckey[b, 0] = ihx
+        ckey[b, 1] = ihy
+        ckey[b, 2] = ifx
+        ckey[b, 3] = ify
+    return _nearest_d2(cpts[b], cn[b], phx, phy)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
@@ -223,7 +264,7 @@ def _score_constants(res, free_test, sigma, lsigma, null_l):
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step, kernel,
-             free_mask):
+             free_mask, pts):
     """`_best_d2` of one beam: end point (bex, bey) and direction (bcb, bsb) in the laser
     frame, the laser at (lx, ly) turned by (cl, sl) = cos, sin of its heading."""
     phx = lx + cl * bex - sl * bey
@@ -239,7 +280,23 @@ def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, be
     ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
     ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
     ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-    return _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask)
+    return _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask, pts)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _beam_cell(ox, oy, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step):
+    """`_beam_d2`'s end point (phx, phy), its cell (ihx, ihy) and free-cell offset (ifx, ify)."""
+    phx = lx + cl * bex - sl * bey
+    phy = ly + sl * bex + cl * bey
+    dx = bcb * cl - bsb * sl
+    dy = bcb * sl + bsb * cl
+    gx = (phx - ox) * inv
+    gy = (phy - oy) * inv
+    ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
+    ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
+    ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
+    ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
+    return phx, phy, ihx, ihy, ifx, ify
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
@@ -276,14 +333,15 @@ except ImportError:
 
 @njit(cache=True, fastmath=True, error_model="numpy", **_NO_REFCOUNT)
 def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
-               ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut, args):
+               ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, cut, args, pts):
     """(score, log-likelihood, beams used) of a scan at robot pose (px, py, pth).
 
     `ex`, `ey` are the beam end points in the laser frame (computed once per scan),
     so a candidate pose costs one rotation per beam. Scoring stops early, returning
     beams used = -1 (and partial sums), once the score cannot reach `cut` even if
     every remaining beam scored its maximum of 1; -inf never stops. `args`: a
-    buffer of EXP_CHUNK floats.
+    buffer of EXP_CHUNK floats; `pts`: one of a window's mean hits, (2 kernel + 1)^2
+    rows of (x, y).
 
     Compiled without numba's reference counting (it allocates nothing: the exp
     buffer comes from the caller). With it, numba's inlining of `_best_d2`
@@ -309,7 +367,7 @@ def _score_lik(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, l
         b_end = min(b + EXP_CHUNK * step, nb)
         while b < b_end:
             best = _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, ex[b], ey[b], cosb[b],
-                            sinb[b], free_step, kernel, free_mask)
+                            sinb[b], free_step, kernel, free_mask, pts)
             used += 1
             b += step
             n_args, lik = _tally(best, args, n_args, lik, inv_sigma, inv_lsigma, no_hit)
@@ -327,7 +385,7 @@ def _exp_upper(a):
 
 @njit(cache=True, fastmath=True, error_model="numpy", **_NO_REFCOUNT)
 def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_y, lo_th,
-                   pex, pey, pcb, psb, kernel, free_test, sigma, lsigma, null_l, cut, args, d2_out):
+                   pex, pey, pcb, psb, kernel, free_test, sigma, lsigma, null_l, cut, args, d2_out, ckey, cpts, cn):
     """`_score_lik` of a climb candidate, the beams taken in the climb's order.
 
     `pex`, `pey`, `pcb`, `psb` are the (subsampled) beams in the order the climb
@@ -351,8 +409,10 @@ def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_
     # Slack for the bound's own rounding (a sum of a few hundred terms <= 1).
     cut_upper = cut - UPPER_MARGIN
     for k in range(nb):
-        best = _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, pex[k], pey[k], pcb[k], psb[k],
-                        free_step, kernel, free_mask)
+        phx, phy, ihx, ihy, ifx, ify = _beam_cell(ox, oy, inv, lx, ly, cl, sl, pex[k], pey[k], pcb[k], psb[k],
+                                                  free_step)
+        best = _cached_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask,
+                          k, ckey, cpts, cn)
         d2_out[k] = best
         if best < 1e29:
             upper += _exp_upper(best * inv_sigma)
@@ -445,6 +505,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     """
     cx, cy, cth = x0, y0, th0
     exp_args = np.empty(EXP_CHUNK)
+    win = _window_scratch(kernel)
     if use_cut:
         # Candidates are scored in the order of the beams the start pose explains worst
         # (largest distance, no hit first): a losing candidate falls behind the best
@@ -454,21 +515,28 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
         pcb = np.ascontiguousarray(cosb[::step])
         psb = np.ascontiguousarray(sinb[::step])
         d2 = np.empty(pex.shape[0])
+        # each beam's window as it last fell (`_cached_d2`): keys no cell has
+        ckey = np.full((pex.shape[0], 4), np.int64(-(1 << 62)))
+        cpts = np.empty((pex.shape[0], (2 * kernel + 1) ** 2, 2))
+        cn = np.zeros(pex.shape[0], dtype=np.int64)
         cur_s, cur_l, _ = _score_ordered(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
                                          pex, pey, pcb, psb, kernel, free_test, sigma, lsigma, null_l, -np.inf,
-                                         exp_args, d2)
+                                         exp_args, d2, ckey, cpts, cn)
         order = np.argsort(-d2, kind="mergesort")
         pex = pex[order]
         pey = pey[order]
         pcb = pcb[order]
         psb = psb[order]
+        ckey = ckey[order]
+        cpts = cpts[order]
+        cn = cn[order]
         # The current pose's distances, in the climb's order: its beam-order sums come
         # from them at the end, without scoring it again.
         d2_cur = d2[order]
     else:
         cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
                                      ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
-                                     exp_args)
+                                     exp_args, win)
     # `cur` is the climb's objective: the score plus the prior's pull (0.0 without it).
     cur = cur_s + (_log_prior(cx, cy, cth, prior) if use_prior else 0.0)
     n_ev = n_ev0
@@ -524,11 +592,11 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
                     # A partial score stays below `cur`, and `cur` only grows: never a move.
                     sc, lk, full = _score_ordered(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y,
                                                   lo_th, pex, pey, pcb, psb, kernel, free_test, sigma, lsigma,
-                                                  null_l, cur - pr - CUT_MARGIN, exp_args, d2)
+                                                  null_l, cur - pr - CUT_MARGIN, exp_args, d2, ckey, cpts, cn)
                 else:
                     sc, lk, used = _score_lik(pool, bits, table, shift, ox, oy, res, tx, ty, tth, lo_x, lo_y,
                                               lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l,
-                                              step, -np.inf, exp_args)
+                                              step, -np.inf, exp_args, win)
                     full = used >= 0
                 n_scored += 1
             if n_ev < ev_lik.shape[0]:
@@ -606,7 +674,7 @@ def _match_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th,
                 # The weight and the min_score test use the full scan at the optimum.
                 sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y, lo_th,
                                        ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
-                                       np.empty(EXP_CHUNK))
+                                       np.empty(EXP_CHUNK), _window_scratch(kernel))
                 n_sc += 1
         else:
             x, y, th, sc, lk, n_ev, n_sc = _climb(pool, bits, tables[p], shift, ox, oy, res, x, y, th, lo_x, lo_y,
@@ -673,7 +741,7 @@ def _lik_all(pool, bits, tables, shift, ox, oy, res, poses, lo_x, lo_y, lo_th, e
     for p in prange(poses.shape[0]):
         sc, lk, _ = _score_lik(pool, bits, tables[p], shift, ox, oy, res, poses[p, 0], poses[p, 1], poses[p, 2],
                                lo_x, lo_y, lo_th, ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step,
-                               -np.inf, np.empty(EXP_CHUNK))
+                               -np.inf, np.empty(EXP_CHUNK), _window_scratch(kernel))
         out_score[p] = sc
         out_lik[p] = lk
 

@@ -6,7 +6,7 @@ import pytest
 from cslam.bench_rbpf import cast_scan, room_segments
 from cslam.config import GridConfig, MatcherConfig
 from cslam.grid import TiledGrids, returns_of
-from cslam.matcher import EXP_CHUNK, ScanMatcher, _exp_upper, _score_lik, _score_ordered
+from cslam.matcher import EXP_CHUNK, ScanMatcher, _best_d2, _cached_d2, _exp_upper, _score_lik, _score_ordered
 from cslam.motion import compose
 from cslam.scan import ScanSpec
 
@@ -156,18 +156,25 @@ def _kernel_args():
     return head, m._beams(r, c, s), tail
 
 
+def _window_cache(n_beams, kernel=1):
+    """An empty window cache of `_score_ordered` (`_cached_d2`) for n_beams beams."""
+    return (np.full((n_beams, 4), -(1 << 62), dtype=np.int64), np.empty((n_beams, (2 * kernel + 1) ** 2, 2)),
+            np.zeros(n_beams, dtype=np.int64))
+
+
 def test_early_stop_only_when_the_score_cannot_reach_the_cut():
     head, (ex, ey, cb, sb), tail = _kernel_args()
     rng = np.random.default_rng(4)
     stopped = 0
+    pts = np.empty((9, 2))
     for pose in TRUE + rng.normal(0, [0.1, 0.1, 0.05], (40, 3)):
         args = (*head, *pose, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, 1)
         buf = np.empty(EXP_CHUNK)
-        score, lik, used = _score_lik(*args, -np.inf, buf)
+        score, lik, used = _score_lik(*args, -np.inf, buf, pts)
         assert used == ex.size and 0.0 <= score <= ex.size
 
         def at(cut):
-            sc, _, used = _score_lik(*args, cut, buf)
+            sc, _, used = _score_lik(*args, cut, buf, pts)
             assert used in (-1, ex.size)
             return sc, used >= 0
 
@@ -182,18 +189,21 @@ def test_climb_order_stops_only_below_the_cut_and_else_gives_the_beam_order_sums
     rng = np.random.default_rng(5)
     buf, d2 = np.empty(EXP_CHUNK), np.empty(ex.size)
     start = TRUE + np.array([0.05, -0.04, 0.03])
-    _score_ordered(*head, *start, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, -np.inf, buf, d2)
+    _score_ordered(*head, *start, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, -np.inf, buf, d2, *_window_cache(ex.size))
     order = np.argsort(-d2, kind="mergesort")
+    # one window cache for all the poses below, as a climb keeps one for its candidates
+    cache = _window_cache(ex.size)
     assert np.all(np.diff(d2[order]) <= 0) and (d2 > 1e29).any()  # no-hit beams come first
     beams = tuple(np.ascontiguousarray(a[order]) for a in (ex, ey, cb, sb))
     stopped = 0
     for pose in start + rng.normal(0, [0.05, 0.05, 0.03], (40, 3)):
-        score, lik, used = _score_lik(*head, *pose, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, 1, -np.inf, buf)
-        sc, lk, complete = _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, -np.inf, buf, d2)
+        score, lik, used = _score_lik(*head, *pose, 0.0, 0.0, 0.0, ex, ey, cb, sb, *tail, 1, -np.inf, buf,
+                                      np.empty((9, 2)))
+        sc, lk, complete = _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, -np.inf, buf, d2, *cache)
         assert complete and sc == pytest.approx(score, rel=1e-12, abs=1e-9)
         assert lk == pytest.approx(lik, rel=1e-12)
         stopped += _stops_only_below_the_cut(
-            lambda cut: _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, cut, buf, d2)[::2], score)
+            lambda cut: _score_ordered(*head, *pose, 0.0, 0.0, 0.0, *beams, *tail, cut, buf, d2, *cache)[::2], score)
     assert stopped > 20
 
 
@@ -222,3 +232,34 @@ def test_tile_size_does_not_change_the_likelihood(tile_cells):
     got = np.stack(m.likelihood(g.subset(np.zeros(12, int)), poses, r, c, s))
     np.testing.assert_allclose(got, base, rtol=1e-7, atol=1e-7)
     assert np.median(base[0]) > 0.5 * r.size  # the poses do see the walls
+
+
+@pytest.mark.parametrize("tile_cells", [8, 32])
+def test_a_beam_s_cached_window_gives_the_window_search_s_distance(tile_cells):
+    # The climb keeps each beam's window hits and searches the window again only
+    # when the beam's cell or free-cell offset changes; every distance must be
+    # the search's own, bit for bit, across tile borders too (8-cell tiles).
+    g, _ = _room_map(tile_cells)
+    head = (g.pool, g.bits, g.tables[0], g.shift)
+    ox, oy, res = float(g.origin[0]), float(g.origin[1]), g.res
+    rng = np.random.default_rng(3)
+    ckey, cpts, cn = _window_cache(1)
+    hits = reused = 0
+    for _ in range(3000):
+        # end points near the room's walls, each a few mm from the one before
+        # it half of the time (the same cell: the cache's case)
+        if rng.random() < 0.5 or hits == 0:
+            x, y = rng.choice([rng.uniform(0.0, 8.0), rng.choice([0.0, 8.0])]), rng.uniform(0.0, 6.0)
+            if rng.random() < 0.5:
+                x, y = rng.uniform(0.0, 8.0), rng.choice([0.0, 6.0])
+            ifx, ify = rng.integers(-1, 2, 2)
+        else:
+            x, y = x + rng.normal(0, 0.005), y + rng.normal(0, 0.005)
+        ihx, ihy = int(np.floor((x - ox) / res)), int(np.floor((y - oy) / res))
+        same = (ckey[0, 0], ckey[0, 1], ckey[0, 2], ckey[0, 3]) == (ihx, ihy, ifx, ify)
+        want = _best_d2(*head, ihx, ihy, int(ifx), int(ify), ox, oy, res, x, y, 1, -1, np.empty((9, 2)))
+        got = _cached_d2(*head, ihx, ihy, int(ifx), int(ify), ox, oy, res, x, y, 1, -1, 0, ckey, cpts, cn)
+        assert got == want
+        hits += want < 1e29
+        reused += same
+    assert hits > 600 and reused > 600, (hits, reused)
