@@ -180,8 +180,8 @@ def merge_pair(
             search's, e.g. this pair's alignment accepted at an earlier map
             exchange (the frames of two robots' maps do not move). They are
             ranked, refined and judged as the search's own: a prior is never
-            accepted on the strength of having been accepted before. The
-            m-explore method ignores them.
+            accepted on the strength of having been accepted before (but see
+            `kept_hypotheses`). The m-explore method ignores them.
         kept_hypotheses: alignments this pair has already fused (a run's
             exchanges, `merge.confirm`), tried as priors too. A winner within
             0.25 m and 5 deg of one needs acceptance index
