@@ -263,10 +263,10 @@ def _score_constants(res, free_test, sigma, lsigma, null_l):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step, kernel,
-             free_mask, pts):
-    """`_best_d2` of one beam: end point (bex, bey) and direction (bcb, bsb) in the laser
-    frame, the laser at (lx, ly) turned by (cl, sl) = cos, sin of its heading."""
+def _beam_cell(ox, oy, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step):
+    """End point (phx, phy) of one beam, its cell (ihx, ihy) and free-cell offset (ifx, ify):
+    end point (bex, bey) and direction (bcb, bsb) in the laser frame, the laser at
+    (lx, ly) turned by (cl, sl) = cos, sin of its heading."""
     phx = lx + cl * bex - sl * bey
     phy = ly + sl * bex + cl * bey
     dx = bcb * cl - bsb * sl
@@ -280,23 +280,15 @@ def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, be
     ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
     ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
     ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-    return _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask, pts)
+    return phx, phy, ihx, ihy, ifx, ify
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def _beam_cell(ox, oy, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step):
-    """`_beam_d2`'s end point (phx, phy), its cell (ihx, ihy) and free-cell offset (ifx, ify)."""
-    phx = lx + cl * bex - sl * bey
-    phy = ly + sl * bex + cl * bey
-    dx = bcb * cl - bsb * sl
-    dy = bcb * sl + bsb * cl
-    gx = (phx - ox) * inv
-    gy = (phy - oy) * inv
-    ihx = int(gx + FLOOR_SHIFT) - FLOOR_SHIFT_I
-    ihy = int(gy + FLOOR_SHIFT) - FLOOR_SHIFT_I
-    ifx = int(gx - free_step * dx + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihx
-    ify = int(gy - free_step * dy + FLOOR_SHIFT) - FLOOR_SHIFT_I - ihy
-    return phx, phy, ihx, ihy, ifx, ify
+def _beam_d2(pool, bits, table, shift, ox, oy, res, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step, kernel,
+             free_mask, pts):
+    """`_best_d2` of one beam (`_beam_cell`'s arguments)."""
+    phx, phy, ihx, ihy, ifx, ify = _beam_cell(ox, oy, inv, lx, ly, cl, sl, bex, bey, bcb, bsb, free_step)
+    return _best_d2(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, phx, phy, kernel, free_mask, pts)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
