@@ -130,7 +130,7 @@ def _window_hits(pool, bits, table, shift, ihx, ihy, ifx, ify, ox, oy, res, kern
         k = table[np.uint64(ihy >> shift), np.uint64(ihx >> shift)]
         if k < 0:
             return 0
-        bx = ox + (ihx - lx + 0.5) * res
+        bx = ox + (ihx - lx + 0.5) * res  # centre of the tile's cell (0, 0)
         by = oy + (ihy - ly + 0.5) * res
         w = x_lo >> 6
         uk = np.uint64(k)
@@ -381,8 +381,10 @@ def _score_ordered(pool, bits, table, shift, ox, oy, res, px, py, pth, lo_x, lo_
     """`_score_lik` of a climb candidate, the beams taken in the climb's order.
 
     `pex`, `pey`, `pcb`, `psb` are the (subsampled) beams in the order the climb
-    chose. Scoring stops once the score cannot reach `cut` even if every beam left
-    scored its maximum of 1. With the beams the start pose explained worst first a
+    chose; `ckey`, `cpts`, `cn` the climb's window cache, in that order too
+    (`_cached_d2`: each beam's cell key, window hits and their count). Scoring
+    stops once the score cannot reach `cut` even if every beam left scored its
+    maximum of 1. With the beams the start pose explained worst first a
     losing candidate stops after about a quarter as many beams as in beam order
     (BENCHMARKS.md, session 15). The test runs after every beam on an upper bound
     of the score so far (`_exp_upper` per hit, no exp() call), so a stop is one the

@@ -1,4 +1,4 @@
-"""Scan matcher shortcuts (pose store, early stop, cell bits) leave GMapping's climb unchanged."""
+"""Scan matcher shortcuts (pose store, early stop, cell bits, window cache) leave GMapping's climb unchanged."""
 
 import numpy as np
 import pytest
