@@ -499,7 +499,6 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
     """
     cx, cy, cth = x0, y0, th0
     exp_args = np.empty(EXP_CHUNK)
-    win = _window_scratch(kernel)
     if use_cut:
         # Candidates are scored in the order of the beams the start pose explains worst
         # (largest distance, no hit first): a losing candidate falls behind the best
@@ -528,6 +527,7 @@ def _climb(pool, bits, table, shift, ox, oy, res, x0, y0, th0, lo_x, lo_y, lo_th
         # from them at the end, without scoring it again.
         d2_cur = d2[order]
     else:
+        win = _window_scratch(kernel)  # `_score_lik`'s; the early-stopped climb has its cache
         cur_s, cur_l, _ = _score_lik(pool, bits, table, shift, ox, oy, res, cx, cy, cth, lo_x, lo_y, lo_th,
                                      ex, ey, cosb, sinb, kernel, free_test, sigma, lsigma, null_l, step, -np.inf,
                                      exp_args, win)

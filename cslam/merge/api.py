@@ -316,9 +316,9 @@ class _Context:
     # alignments fused at earlier exchanges (`merge_pair`'s `kept_hypotheses`)
     kept: list[np.ndarray] = field(default_factory=list)
 
-    def min_acceptance(self, t: np.ndarray) -> float:
-        """The acceptance index a winner at `t` needs: lower near a kept alignment."""
-        centroid = self.occ_pts_b.mean(axis=0)
+    def min_acceptance(self, t: np.ndarray, centroid: np.ndarray) -> float:
+        """The acceptance index a winner at `t` needs: lower near a kept alignment
+        (compared at `centroid`, of B's walls)."""
         for k in self.kept:
             turn, shift = tf.error(t, k, centroid)
             if turn <= _KEEP_TURN_RAD and shift <= _KEEP_SHIFT_M:
@@ -363,7 +363,7 @@ def _judge(
 
     if best_v.contact_only:
         return reject(f"{NO_OVERLAP}: the best hypothesis only touches A's walls from behind (no shared free space)")
-    min_acceptance = ctx.min_acceptance(best_t)
+    min_acceptance = ctx.min_acceptance(best_t, centroid)
     if not best_v.passes(min_acceptance=min_acceptance):
         return reject(
             f"{NO_OVERLAP}: best hypothesis has acceptance index {best_v.acceptance_index:.2f}, "
@@ -649,9 +649,10 @@ def merge_maps(
     grids = [resample(g, res) for g in grids]
     prior_pairs = dict(prior_pairs or {})
     kept_pairs = dict(kept_pairs or {})
-    for key in [*prior_pairs, *kept_pairs]:
-        if not (isinstance(key, tuple) and len(key) == 2 and 0 <= key[0] < key[1] < n):
-            raise InputError(f"merge: prior for pair {key!r}: need (i, j) with 0 <= i < j < {n}")
+    for what, given_pairs in (("prior", prior_pairs), ("kept alignment", kept_pairs)):
+        for key in given_pairs:
+            if not (isinstance(key, tuple) and len(key) == 2 and 0 <= key[0] < key[1] < n):
+                raise InputError(f"merge: {what} for pair {key!r}: need (i, j) with 0 <= i < j < {n}")
 
     def transforms_of(given_pairs, key) -> list[np.ndarray]:
         given = np.asarray(given_pairs.get(key, np.empty((0, 3))), dtype=np.float64)

@@ -66,5 +66,5 @@ def test_an_exchange_keeps_a_fused_pair_without_moving_its_alignment():
 
 def test_merge_maps_checks_the_kept_pairs_keys():
     a, b = robot_maps("loop_kept")
-    with pytest.raises(api.InputError, match="prior for pair"):
+    with pytest.raises(api.InputError, match="kept alignment for pair"):
         api.merge_maps([a, b], kept_pairs={(1, 0): LOOP_TRUTH})
